@@ -1,0 +1,151 @@
+"""Frozen configuration dataclasses. Static choices (shapes, counts, algorithms) live here.
+
+Every config validates itself in ``__post_init__`` and raises a ``ValueError`` naming the field,
+the value and what is allowed. Configs are never mutated; use ``dataclasses.replace``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+ACTIVATIONS = ("relu", "swish", "tanh", "elu")
+DISTRIBUTIONS = ("tanh_normal", "normal")
+
+
+def _check(cond: bool, field: str, value, allowed: str) -> None:
+  if not cond:
+    raise ValueError(f"{field}={value!r} is invalid; allowed: {allowed}")
+
+
+def _positive(cfg, *fields: str) -> None:
+  for f in fields:
+    v = getattr(cfg, f)
+    _check(v > 0, f, v, "a number > 0")
+
+
+@dataclasses.dataclass(frozen=True)
+class NetworkConfig:
+  """Policy and value networks (Brax's ``make_ppo_networks``)."""
+
+  policy_hidden: tuple[int, ...] = (32, 32, 32, 32)
+  """Hidden layer widths of the policy MLP."""
+  value_hidden: tuple[int, ...] = (256, 256, 256, 256, 256)
+  """Hidden layer widths of the value MLP."""
+  activation: str = "swish"
+  """Hidden activation: relu, swish, tanh or elu."""
+  distribution: str = "tanh_normal"
+  """Action distribution: tanh_normal (squashed Gaussian) or normal (Gaussian, learned std)."""
+  normalize_observations: bool = True
+  """Normalise observations with running mean/std (Brax's running_statistics)."""
+
+  def __post_init__(self):
+    object.__setattr__(self, "policy_hidden", tuple(int(h) for h in self.policy_hidden))
+    object.__setattr__(self, "value_hidden", tuple(int(h) for h in self.value_hidden))
+    _check(all(h > 0 for h in self.policy_hidden), "policy_hidden", self.policy_hidden,
+           "positive layer widths")
+    _check(all(h > 0 for h in self.value_hidden), "value_hidden", self.value_hidden,
+           "positive layer widths")
+    _check(self.activation in ACTIVATIONS, "activation", self.activation, ", ".join(ACTIVATIONS))
+    _check(self.distribution in DISTRIBUTIONS, "distribution", self.distribution,
+           ", ".join(DISTRIBUTIONS))
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+  """Proximal policy optimisation (clipped surrogate), with Brax's parameter names."""
+
+  learning_rate: float = 3e-4
+  """Adam learning rate for policy and value."""
+  entropy_cost: float = 1e-2
+  """Weight of the entropy bonus."""
+  discounting: float = 0.97
+  """Discount factor gamma."""
+  gae_lambda: float = 0.95
+  """GAE lambda."""
+  clipping_epsilon: float = 0.3
+  """PPO ratio clip epsilon."""
+  num_minibatches: int = 4
+  """Minibatches per epoch; the number of environments must divide by it."""
+  num_updates_per_batch: int = 4
+  """Epochs over each rollout batch."""
+  reward_scaling: float = 1.0
+  """Multiplier applied to the reward before GAE."""
+  normalize_advantage: bool = True
+  """Standardise advantages within each minibatch."""
+  vf_coefficient: float = 0.5
+  """Weight of the value loss."""
+  max_grad_norm: float | None = None
+  """Clip gradients to this global norm (None: no clipping)."""
+  network: NetworkConfig = NetworkConfig()
+
+  def __post_init__(self):
+    _positive(self, "learning_rate", "clipping_epsilon", "num_minibatches",
+              "num_updates_per_batch", "reward_scaling", "vf_coefficient")
+    _check(0 < self.discounting <= 1, "discounting", self.discounting, "0 < value <= 1")
+    _check(0 <= self.gae_lambda <= 1, "gae_lambda", self.gae_lambda, "0 <= value <= 1")
+    _check(self.entropy_cost >= 0, "entropy_cost", self.entropy_cost, "a number >= 0")
+    _check(self.max_grad_norm is None or self.max_grad_norm > 0, "max_grad_norm",
+           self.max_grad_norm, "None or a number > 0")
+
+
+@dataclasses.dataclass(frozen=True)
+class TRPOConfig:
+  """Trust region policy optimisation (Schulman et al. 2015), the seed paper's optimiser."""
+
+  max_kl: float = 0.01
+  """Trust-region radius delta: mean KL(pi_old || pi_new) over the batch after a step."""
+  cg_iters: int = 10
+  """Conjugate-gradient iterations for the natural-gradient direction F^-1 g."""
+  cg_damping: float = 0.1
+  """Damping added to the Fisher-vector product (F + damping I) v."""
+  backtrack_coeff: float = 0.8
+  """Line-search step shrink factor."""
+  backtrack_iters: int = 10
+  """Line-search candidates tried (all evaluated at once, the first acceptable is taken)."""
+  discounting: float = 0.97
+  """Discount factor gamma."""
+  gae_lambda: float = 0.95
+  """GAE lambda."""
+  reward_scaling: float = 1.0
+  """Multiplier applied to the reward before GAE."""
+  value_learning_rate: float = 1e-3
+  """Adam learning rate of the value function regression."""
+  value_epochs: int = 5
+  """Epochs of value regression per batch."""
+  value_minibatches: int = 4
+  """Minibatches per value epoch; the number of environments must divide by it."""
+  network: NetworkConfig = NetworkConfig()
+
+  def __post_init__(self):
+    _positive(self, "max_kl", "cg_iters", "backtrack_iters", "value_learning_rate",
+              "value_epochs", "value_minibatches", "reward_scaling")
+    _check(self.cg_damping >= 0, "cg_damping", self.cg_damping, "a number >= 0")
+    _check(0 < self.backtrack_coeff < 1, "backtrack_coeff", self.backtrack_coeff, "0 < value < 1")
+    _check(0 < self.discounting <= 1, "discounting", self.discounting, "0 < value <= 1")
+    _check(0 <= self.gae_lambda <= 1, "gae_lambda", self.gae_lambda, "0 <= value <= 1")
+
+
+@dataclasses.dataclass(frozen=True)
+class RLConfig:
+  """Rollout and schedule of reinforcement learning on a given reward."""
+
+  num_envs: int = 64
+  """Parallel environments per rollout."""
+  unroll_length: int = 10
+  """Steps per environment per rollout; one policy update per rollout."""
+  num_iterations: int = 100
+  """Rollout + update iterations."""
+  algo: str = "ppo"
+  """Policy optimiser: ppo or trpo."""
+
+  def __post_init__(self):
+    _positive(self, "num_envs", "unroll_length", "num_iterations")
+    _check(self.algo in ("ppo", "trpo"), "algo", self.algo, "ppo, trpo")
+
+  @property
+  def env_steps_per_iteration(self) -> int:
+    return self.num_envs * self.unroll_length
+
+  @property
+  def total_env_steps(self) -> int:
+    return self.env_steps_per_iteration * self.num_iterations
+

@@ -1,0 +1,117 @@
+"""One interface for every environment: ``make_env(name, **overrides) -> Env``.
+
+Every environment is a Brax ``Env`` wrapped with Brax's own training wrappers (vmap, fixed-length
+episodes with truncation, automatic reset, per-episode return bookkeeping), so the point
+navigation task and the MJX tasks behave the same way to the rest of infomax.
+"""
+
+from __future__ import annotations
+
+import inspect
+from typing import Any, Callable, NamedTuple
+
+import jax
+from brax import envs as brax_envs
+from brax.envs.base import State
+from brax.envs.wrappers import training as brax_wrappers
+
+from infomax.envs.point_nav import PointNav
+
+BACKENDS = ("mjx", "generalized", "positional", "spring")
+
+# infomax name -> (Brax registry name or None for our own, default episode length)
+_ENVS: dict[str, tuple[str | None, int]] = {
+    "point_nav": (None, 50),
+    "reacher": ("reacher", 1000),
+    "hopper": ("hopper", 1000),
+    "pendulum": ("inverted_pendulum", 1000),
+}
+ENV_NAMES = tuple(_ENVS)
+
+
+class Env(NamedTuple):
+  """A batched environment as a pair of pure functions.
+
+  Attributes:
+    name: the infomax name (``point_nav``, ``reacher``, ``hopper``, ``pendulum``).
+    reset: ``reset(keys[B, 2]) -> State`` with every leaf batched over B environments.
+    step: ``step(state, action[B, action_size]) -> State``. ``state.reward`` [B] is the true
+      per-step reward, ``state.done`` [B] marks the last step of an episode (termination or
+      truncation; ``state.info['truncation']`` tells which), after which the environment resets
+      itself. ``state.info['episode_metrics']['sum_reward']`` [B] is the running true return of
+      the current episode (complete where ``done``).
+    observation_size: length of the observation vector.
+    action_size: length of the action vector (actions live in [-1, 1]).
+    episode_length: fixed maximum episode length in steps.
+    unwrapped: the underlying single-environment Brax ``Env`` (for rendering).
+  """
+
+  name: str
+  reset: Callable[[jax.Array], State]
+  step: Callable[[State, jax.Array], State]
+  observation_size: int
+  action_size: int
+  episode_length: int
+  unwrapped: Any
+
+
+def _valid_overrides(name: str) -> set[str]:
+  brax_name, _ = _ENVS[name]
+  common = {"episode_length", "action_repeat"}
+  if brax_name is None:
+    params = inspect.signature(PointNav.__init__).parameters
+    return common | (set(params) - {"self"})
+  cls = brax_envs._envs[brax_name]  # noqa: SLF001 - Brax keeps its registry private.
+  params = inspect.signature(cls.__init__).parameters
+  return common | {"backend"} | (set(params) - {"self", "kwargs", "backend"})
+
+
+def make_env(name: str, **overrides: Any) -> Env:
+  """Builds a batched environment by name.
+
+  Args:
+    name: one of ``ENV_NAMES``.
+    **overrides: ``episode_length`` and ``action_repeat`` for every environment; ``backend``
+      (default ``"mjx"``) and the Brax constructor's arguments for the MJX environments;
+      ``goal``, ``box_size``, ``max_move`` and ``action_scale`` for ``point_nav``.
+
+  Returns:
+    An ``Env`` of pure batched ``reset`` / ``step`` functions.
+
+  Raises:
+    ValueError: for an unknown name, an unknown override, or an invalid override value; the
+      message lists what is valid.
+  """
+  if name not in _ENVS:
+    raise ValueError(f"unknown environment {name!r}; valid: {', '.join(ENV_NAMES)}")
+  valid = _valid_overrides(name)
+  unknown = sorted(set(overrides) - valid)
+  if unknown:
+    raise ValueError(
+        f"unknown override(s) {', '.join(unknown)} for env {name!r}; valid: {', '.join(sorted(valid))}"
+    )
+  brax_name, default_length = _ENVS[name]
+  overrides = dict(overrides)
+  episode_length = int(overrides.pop("episode_length", default_length))
+  action_repeat = int(overrides.pop("action_repeat", 1))
+  if episode_length < 1:
+    raise ValueError(f"episode_length must be >= 1, got {episode_length}")
+  if action_repeat < 1:
+    raise ValueError(f"action_repeat must be >= 1, got {action_repeat}")
+  if brax_name is None:
+    base = PointNav(**overrides)
+  else:
+    backend = overrides.pop("backend", "mjx")
+    if backend not in BACKENDS:
+      raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+    base = brax_envs.get_environment(brax_name, backend=backend, **overrides)
+  wrapped = brax_wrappers.wrap(base, episode_length=episode_length, action_repeat=action_repeat)
+  return Env(
+      name=name,
+      reset=wrapped.reset,
+      step=wrapped.step,
+      observation_size=int(base.observation_size),
+      action_size=int(base.action_size),
+      episode_length=episode_length,
+      unwrapped=base,
+  )

@@ -1,0 +1,131 @@
+"""PPO with a clipped surrogate (Schulman et al. 2017) on a reward given as an input.
+
+The maths follows Brax's ``ppo.losses.compute_ppo_loss`` term for term (so that comparisons
+against Brax's PPO differ only in code paths, not in the objective) and reuses Brax's GAE,
+action distributions and running statistics. The loss is written here rather than called from
+Brax because Brax's reads the reward from its own ``Transition`` layout; ours takes the reward to
+optimise as an explicit [T, B] argument — the one seam through which a learned reward enters.
+``tests/test_ppo.py`` checks that both losses agree on the same data.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import optax
+from brax.training.agents.ppo.losses import compute_gae
+
+from infomax.config import PPOConfig
+from infomax.policy import networks as nets
+from infomax.types import PRNGKey, Transition
+
+
+def clipped_surrogate(log_ratio: jax.Array, advantages: jax.Array, epsilon: float) -> jax.Array:
+  """PPO's policy loss  -mean(min(rho A, clip(rho, 1 - eps, 1 + eps) A)),  rho = exp(log_ratio)."""
+  rho = jnp.exp(log_ratio)
+  return -jnp.mean(jnp.minimum(rho * advantages, jnp.clip(rho, 1 - epsilon, 1 + epsilon) * advantages))
+
+
+def gae(data: Transition, reward: jax.Array, values: jax.Array, bootstrap: jax.Array,
+        discounting: float, gae_lambda: float):
+  """Generalised advantage estimation over a [T, B] batch (Brax's ``compute_gae``).
+
+  Termination (1 - gamma bootstrap) is ``done & ~truncation``; truncated steps carry no advantage.
+
+  Returns:
+    ``(vs, advantages)``, both [T, B]: value targets and advantages.
+  """
+  termination = data.done * (1 - data.truncation)
+  return compute_gae(truncation=data.truncation, termination=termination, rewards=reward,
+                     values=values, bootstrap_value=bootstrap, lambda_=gae_lambda,
+                     discount=discounting)
+
+
+def ppo_loss(params: nets.PolicyParams, normalizer, data: Transition, reward: jax.Array,
+             key: PRNGKey, networks: nets.PolicyNetworks, cfg: PPOConfig):
+  """Total PPO loss on a [T, B] batch: policy + vf_coefficient/2 * value MSE - entropy_cost * H.
+
+  Returns:
+    ``(loss, metrics)``.
+  """
+  dist = networks.parametric_action_distribution
+  logits = networks.policy_network.apply(normalizer, params.policy, data.obs)
+  values = networks.value_network.apply(normalizer, params.value, data.obs)
+  bootstrap = networks.value_network.apply(normalizer, params.value, data.next_obs[-1])
+  vs, adv = gae(data, reward * cfg.reward_scaling, values, bootstrap, cfg.discounting,
+                cfg.gae_lambda)
+  if cfg.normalize_advantage:
+    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+  log_ratio = dist.log_prob(logits, data.raw_action) - data.log_prob
+  policy_loss = clipped_surrogate(log_ratio, adv, cfg.clipping_epsilon)
+  v_loss = 0.5 * cfg.vf_coefficient * jnp.mean((vs - values) ** 2)
+  entropy = jnp.mean(dist.entropy(logits, key))
+  loss = policy_loss + v_loss - cfg.entropy_cost * entropy
+  metrics = {"policy_loss": policy_loss, "value_loss": v_loss, "entropy": entropy,
+             "approx_kl": jnp.mean(-log_ratio)}
+  return loss, metrics
+
+
+def _minibatches(tree, key: PRNGKey, num_minibatches: int):
+  """Shuffles the B axis of [T, B, ...] leaves and splits it into [M, T, B/M, ...]."""
+  b = jax.tree.leaves(tree)[0].shape[1]
+  perm = jax.random.permutation(key, b)
+
+  def split(x):
+    x = jnp.take(x, perm, axis=1)
+    x = x.reshape(x.shape[:1] + (num_minibatches, b // num_minibatches) + x.shape[2:])
+    return jnp.swapaxes(x, 0, 1)
+
+  return jax.tree.map(split, tree)
+
+
+def make_ppo(observation_size: int, action_size: int, num_envs: int,
+             cfg: PPOConfig = PPOConfig()) -> nets.PolicyOptimizer:
+  """Builds PPO as a ``PolicyOptimizer``.
+
+  Each ``update`` refreshes the observation statistics on the batch, then runs
+  ``num_updates_per_batch`` epochs, each a shuffle of the B environments into
+  ``num_minibatches`` minibatches of whole [T] trajectories and one Adam step per minibatch.
+
+  Raises:
+    ValueError: if ``num_envs`` is not divisible by ``cfg.num_minibatches``.
+  """
+  if num_envs % cfg.num_minibatches:
+    raise ValueError(f"num_envs={num_envs} must be divisible by num_minibatches="
+                     f"{cfg.num_minibatches}")
+  networks = nets.make_networks(observation_size, action_size, cfg.network)
+  optimizer = optax.adam(cfg.learning_rate)
+  if cfg.max_grad_norm is not None:
+    optimizer = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optimizer)
+  act, mode = nets.make_act(networks)
+  grad_fn = jax.grad(ppo_loss, has_aux=True)
+
+  def init(key: PRNGKey) -> nets.PolicyState:
+    params, normalizer = nets.init_params(networks, observation_size, key)
+    return nets.PolicyState(params=params, opt_state=optimizer.init(params),
+                            normalizer=normalizer, num_updates=jnp.zeros((), jnp.int32))
+
+  def update(state: nets.PolicyState, data: Transition, reward: jax.Array, key: PRNGKey):
+    normalizer = nets.update_normalizer(cfg.network, state.normalizer, data.obs)
+
+    def minibatch_step(carry, xs):
+      params, opt_state = carry
+      (mb_data, mb_reward), k = xs
+      grads, metrics = grad_fn(params, normalizer, mb_data, mb_reward, k, networks, cfg)
+      updates, opt_state = optimizer.update(grads, opt_state, params)
+      return (optax.apply_updates(params, updates), opt_state), metrics
+
+    def epoch(carry, k):
+      k_perm, k_loss = jax.random.split(k)
+      batches = _minibatches((data, reward), k_perm, cfg.num_minibatches)
+      return jax.lax.scan(minibatch_step, carry,
+                          (batches, jax.random.split(k_loss, cfg.num_minibatches)))
+
+    (params, opt_state), metrics = jax.lax.scan(
+        epoch, (state.params, state.opt_state),
+        jax.random.split(key, cfg.num_updates_per_batch))
+    new_state = nets.PolicyState(params=params, opt_state=opt_state, normalizer=normalizer,
+                                 num_updates=state.num_updates + 1)
+    return new_state, jax.tree.map(jnp.mean, metrics)
+
+  return nets.PolicyOptimizer(init=init, act=act, mode=mode, update=update, networks=networks)

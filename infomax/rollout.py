@@ -1,0 +1,67 @@
+"""Rolling out a policy in a batched environment (one ``lax.scan`` over time)."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+from brax.envs.base import State
+
+from infomax.envs.registry import Env
+from infomax.policy.networks import ActExtras
+from infomax.types import PRNGKey, Transition
+
+ActFn = Callable[[jax.Array, PRNGKey], tuple[jax.Array, ActExtras]]
+
+
+def collect(env: Env, act: ActFn, env_state: State, key: PRNGKey, unroll_length: int):
+  """Steps ``env`` for ``unroll_length`` steps with the stochastic policy ``act``.
+
+  Args:
+    env: a batched ``Env``.
+    act: ``act(obs[B, obs_dim], key) -> (action[B, act_dim], ActExtras)``.
+    env_state: batched environment state (B environments).
+    key: PRNG key; one fresh subkey per step.
+    unroll_length: T, a static number of steps.
+
+  Returns:
+    ``(env_state, Transition)`` with the final state and a time-major [T, B] transition batch.
+  """
+
+  def step(state: State, k: PRNGKey):
+    action, extras = act(state.obs, k)
+    nstate = env.step(state, action)
+    transition = Transition(
+        obs=state.obs,
+        action=action,
+        raw_action=extras.raw_action,
+        log_prob=extras.log_prob,
+        dist_params=extras.dist_params,
+        true_reward=nstate.reward,
+        done=nstate.done,
+        truncation=nstate.info["truncation"],
+        next_obs=nstate.obs,
+        episode_return=nstate.info["episode_metrics"]["sum_reward"],
+        metrics=dict(nstate.metrics),
+    )
+    return nstate, transition
+
+  return jax.lax.scan(step, env_state, jax.random.split(key, unroll_length))
+
+
+def episode_stats(data: Transition) -> dict[str, jax.Array]:
+  """Means over the episodes that ended inside ``data`` ([T, B]); NaN where none ended.
+
+  Returns a dict with ``episodes`` (count), ``episode_return`` and, for each per-step env metric
+  ``m``, ``final_m`` (its value at the last step of the episode).
+  """
+  done = data.done
+  n = done.sum()
+
+  def masked_mean(x):
+    return jnp.where(n > 0, (x * done).sum() / jnp.maximum(n, 1), jnp.nan)
+
+  stats = {"episodes": n, "episode_return": masked_mean(data.episode_return)}
+  stats.update({f"final_{k}": masked_mean(v) for k, v in data.metrics.items()})
+  return stats
