@@ -149,3 +149,57 @@ class RLConfig:
   def total_env_steps(self) -> int:
     return self.env_steps_per_iteration * self.num_iterations
 
+
+
+# ---------------------------------------------------------------------------------------------
+# Reward models (infomax.reward)
+
+REWARD_MODELS = ("bnn", "mlp", "ensemble")
+POLICY_REWARD_MODES = ("mean", "sample")
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardConfig:
+  """The learned reward r_hat(o, a): model, prior, training and the reward handed to RL."""
+
+  model: str = "bnn"
+  """bnn (mean-field Bayesian network, the method), mlp or ensemble (the baselines)."""
+  hidden: tuple[int, ...] = (64, 64)
+  """Hidden layer widths of the reward network (ReLU)."""
+  learning_rate: float = 1e-3
+  """Adam learning rate."""
+  batch_size: int = 64
+  """Labelled pairs per minibatch (drawn with replacement from the buffer's valid labels)."""
+  prior_std: float = 0.2
+  """bnn: sigma_p, the prior STANDARD DEVIATION of every weight and bias, p = N(0, sigma_p^2).
+  The seed writes N(0, 0.2) without saying which; we read it as a standard deviation."""
+  init_std: float = 0.01
+  """bnn: initial posterior standard deviation softplus(rho_0) of every weight and bias."""
+  num_samples: int = 4
+  """bnn: posterior samples S per loss evaluation and, by default, per ``predict``."""
+  kl_weight: float = 1.0
+  """bnn: beta in  loss = mean_batch NLL + beta KL(q || p) / |D|;  1 is -ELBO / |D| exactly."""
+  local_reparam: bool = False
+  """bnn: sample pre-activations (local reparameterisation) instead of weights in the loss."""
+  ensemble_size: int = 5
+  """ensemble: number of members K."""
+  bootstrap: bool = True
+  """ensemble: train each member on a Poisson bootstrap resample of the labels."""
+  policy_reward: str = "sample"
+  """Reward handed to RL: sample (one posterior sample per policy update, as the seed does;
+  a random member for the ensemble) or mean (the posterior-mean / ensemble-mean prediction)."""
+  norm_decay: float = 0.99
+  """Decay of the running mean/variance that normalise the policy reward (0: each batch's own
+  statistics; 1: equal weight to every batch so far)."""
+
+  def __post_init__(self):
+    object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+    _check(self.model in REWARD_MODELS, "model", self.model, ", ".join(REWARD_MODELS))
+    _check(len(self.hidden) > 0 and all(h > 0 for h in self.hidden), "hidden", self.hidden,
+           "one or more positive layer widths")
+    _positive(self, "learning_rate", "batch_size", "prior_std", "init_std", "num_samples",
+              "ensemble_size")
+    _check(self.kl_weight >= 0, "kl_weight", self.kl_weight, "a number >= 0")
+    _check(self.policy_reward in POLICY_REWARD_MODES, "policy_reward", self.policy_reward,
+           ", ".join(POLICY_REWARD_MODES))
+    _check(0 <= self.norm_decay <= 1, "norm_decay", self.norm_decay, "0 <= value <= 1")

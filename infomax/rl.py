@@ -96,7 +96,9 @@ def evaluate(env: Env, policy: Callable[[jax.Array, PRNGKey], jax.Array], key: P
 
   (final, _, ret), metrics = jax.lax.scan(
       step, (state, jnp.ones(num_envs), jnp.zeros(num_envs)),
-      jax.random.split(k_act, env.episode_length))
+      jax.random.split(k_act, env.agent_steps_per_episode))
   out = {"episode_return": ret}
+  # Metrics after the last step of the time limit (for tasks without early termination this is
+  # the episode's final state).
   out.update({f"final_{k}": v[-1] for k, v in metrics.items()})
   return out

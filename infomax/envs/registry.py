@@ -42,7 +42,9 @@ class Env(NamedTuple):
       the current episode (complete where ``done``).
     observation_size: length of the observation vector.
     action_size: length of the action vector (actions live in [-1, 1]).
-    episode_length: fixed maximum episode length in steps.
+    episode_length: fixed maximum episode length in physics-env steps (Brax's convention: an
+      agent step with ``action_repeat`` r counts r steps).
+    action_repeat: environment steps per agent step.
     unwrapped: the underlying single-environment Brax ``Env`` (for rendering).
   """
 
@@ -52,7 +54,12 @@ class Env(NamedTuple):
   observation_size: int
   action_size: int
   episode_length: int
+  action_repeat: int
   unwrapped: Any
+
+  @property
+  def agent_steps_per_episode(self) -> int:
+    return -(-self.episode_length // self.action_repeat)
 
 
 def _valid_overrides(name: str) -> set[str]:
@@ -113,5 +120,6 @@ def make_env(name: str, **overrides: Any) -> Env:
       observation_size=int(base.observation_size),
       action_size=int(base.action_size),
       episode_length=episode_length,
+      action_repeat=action_repeat,
       unwrapped=base,
   )

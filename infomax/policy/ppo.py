@@ -30,7 +30,10 @@ def gae(data: Transition, reward: jax.Array, values: jax.Array, bootstrap: jax.A
         discounting: float, gae_lambda: float):
   """Generalised advantage estimation over a [T, B] batch (Brax's ``compute_gae``).
 
-  Termination (1 - gamma bootstrap) is ``done & ~truncation``; truncated steps carry no advantage.
+  Termination (no bootstrap) is ``done & ~truncation``; truncated steps carry no advantage.
+  Targets are the lambda-returns vs_t = V_t + sum_k (gamma lambda)^k delta_{t+k} with
+  delta_t = r_t + gamma V_{t+1} - V_t; the advantage is Brax's A_t = r_t + gamma vs_{t+1} - V_t
+  (the usual GAE for lambda = 1).
 
   Returns:
     ``(vs, advantages)``, both [T, B]: value targets and advantages.

@@ -1,0 +1,78 @@
+"""Tuned settings per environment, kept apart from the environments themselves.
+
+The MJX presets follow Brax's published PPO settings for these tasks (reward scaling, discount,
+unroll length, minibatches, epochs, action repeat), with one unroll of every environment per
+update and a moderate number of environments so that a CPU run finishes; on a GPU raise
+``num_envs`` (Brax uses 2048) and ``num_iterations``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from infomax.config import NetworkConfig, PPOConfig, RLConfig, TRPOConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+  """Environment overrides plus RL and optimiser settings for one task."""
+
+  env_overrides: dict[str, Any]
+  rl: RLConfig
+  ppo: PPOConfig
+  trpo: TRPOConfig
+
+  def algo_config(self, algo: str) -> PPOConfig | TRPOConfig:
+    return self.ppo if algo == "ppo" else self.trpo
+
+
+# point_nav: positions are bounded, so no observation normaliser (a running normaliser fitted on
+# early, near-centre data makes the goal region look far out of distribution); a plain Gaussian
+# policy (the env clips moves), since tanh squashing of 0.1-scaled moves stalls PPO here; and
+# gamma = 0.9: the observation has no clock, so with gamma near 1 the value of a state depends
+# mostly on the unobserved time left and the baseline is poor (0.99 learned 3-5x slower).
+_POINT_NET = NetworkConfig(policy_hidden=(32, 32), value_hidden=(64, 64), distribution="normal",
+                           normalize_observations=False)
+
+_PRESETS = {
+    "point_nav": Preset(
+        env_overrides={"episode_length": 50},
+        rl=RLConfig(num_envs=32, unroll_length=50, num_iterations=80),
+        ppo=PPOConfig(learning_rate=1e-3, entropy_cost=1e-2, discounting=0.9,
+                      reward_scaling=0.1, num_minibatches=4, network=_POINT_NET),
+        trpo=TRPOConfig(max_kl=0.02, discounting=0.9, reward_scaling=0.1, network=_POINT_NET),
+    ),
+    "pendulum": Preset(
+        env_overrides={"episode_length": 1000, "action_repeat": 1},
+        rl=RLConfig(num_envs=256, unroll_length=20, num_iterations=100),
+        ppo=PPOConfig(learning_rate=3e-4, entropy_cost=1e-2, discounting=0.97,
+                      reward_scaling=10.0, num_minibatches=32, num_updates_per_batch=4),
+        trpo=TRPOConfig(max_kl=0.01, discounting=0.97, reward_scaling=10.0),
+    ),
+    "reacher": Preset(
+        env_overrides={"episode_length": 1000, "action_repeat": 4},
+        rl=RLConfig(num_envs=256, unroll_length=50, num_iterations=100),
+        ppo=PPOConfig(learning_rate=3e-4, entropy_cost=1e-3, discounting=0.95,
+                      reward_scaling=5.0, num_minibatches=32, num_updates_per_batch=8),
+        trpo=TRPOConfig(max_kl=0.01, discounting=0.95, reward_scaling=5.0),
+    ),
+    "hopper": Preset(
+        env_overrides={"episode_length": 1000, "action_repeat": 1},
+        rl=RLConfig(num_envs=256, unroll_length=20, num_iterations=200),
+        ppo=PPOConfig(learning_rate=3e-4, entropy_cost=1e-3, discounting=0.97,
+                      reward_scaling=1.0, num_minibatches=32, num_updates_per_batch=4),
+        trpo=TRPOConfig(max_kl=0.01, discounting=0.97, reward_scaling=1.0),
+    ),
+}
+
+
+def preset(env_name: str) -> Preset:
+  """The preset for ``env_name``.
+
+  Raises:
+    ValueError: for an environment without a preset (the message lists those with one).
+  """
+  if env_name not in _PRESETS:
+    raise ValueError(f"no preset for env {env_name!r}; valid: {', '.join(_PRESETS)}")
+  return _PRESETS[env_name]

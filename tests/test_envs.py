@@ -1,0 +1,91 @@
+"""Environments: point_nav known answers, the shared interface, the registry's errors."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from brax import envs as brax_envs
+
+from infomax.envs import ENV_NAMES, make_env
+
+
+def _keys(n, seed=0):
+  return jax.random.split(jax.random.PRNGKey(seed), n)
+
+
+def test_point_nav_known_step():
+  env = make_env("point_nav")
+  state = jax.jit(env.reset)(_keys(2))
+  np.testing.assert_allclose(state.obs, 0.0)
+  # Policy action 1 maps to a move of 0.1 (action_scale 0.1); 5 is clipped to the same 0.1.
+  state = jax.jit(env.step)(state, jnp.array([[1.0, -1.0], [5.0, -5.0]]))
+  np.testing.assert_allclose(state.obs, [[0.1, -0.1], [0.1, -0.1]], atol=1e-6)
+  # r = -||(0.1, -0.1) - (-1.5, 1.5)|| = -||(1.6, -1.6)|| = -1.6 * sqrt(2) = -2.26274
+  np.testing.assert_allclose(state.reward, [-2.2627417, -2.2627417], rtol=1e-6)
+  np.testing.assert_allclose(state.metrics["distance"], 2.2627417, rtol=1e-6)
+
+
+def test_point_nav_box_autoreset_and_returns():
+  env = make_env("point_nav", episode_length=40, goal=(1.0, 0.0))
+  step = jax.jit(env.step)
+  state = env.reset(_keys(1))
+  total = 0.0
+  for t in range(40):
+    state = step(state, jnp.array([[1.0, 1.0]]))
+    total += float(state.reward[0])
+    if t < 39:
+      assert float(state.done[0]) == 0.0
+  # 40 moves of +0.1 would reach 4.0 but the 6x6 box stops the point at 3.0.
+  # Auto-reset: the observation after the last step is the start again.
+  assert float(state.done[0]) == 1.0 and float(state.info["truncation"][0]) == 1.0
+  np.testing.assert_allclose(state.obs, 0.0)
+  np.testing.assert_allclose(state.info["episode_metrics"]["sum_reward"][0], total, rtol=1e-5)
+  np.testing.assert_allclose(state.info["first_pipeline_state"][0], 0.0)
+
+
+def test_point_nav_position_stays_in_box():
+  env = make_env("point_nav", episode_length=1000)
+  state = env.reset(_keys(3))
+
+  def body(s, _):
+    s = env.step(s, jnp.array([[1.0, 1.0], [-1.0, 0.5], [-1.0, -1.0]]))
+    return s, s.obs
+
+  _, obs = jax.jit(lambda s: jax.lax.scan(body, s, None, length=80))(state)
+  assert float(jnp.abs(obs).max()) == pytest.approx(3.0)
+  np.testing.assert_allclose(obs[-1], [[3.0, 3.0], [-3.0, 3.0], [-3.0, -3.0]])
+
+
+def test_registry_errors_name_valid_choices():
+  with pytest.raises(ValueError, match="point_nav"):
+    make_env("cartpole")
+  with pytest.raises(ValueError, match="valid:.*goal"):
+    make_env("point_nav", gaol=(1.0, 1.0))
+  with pytest.raises(ValueError, match="backend"):
+    make_env("reacher", backend="warp-drive")
+  with pytest.raises(ValueError, match="episode_length"):
+    make_env("point_nav", episode_length=0)
+  with pytest.raises(ValueError, match="goal"):
+    make_env("point_nav", goal=(10.0, 0.0))
+  assert set(ENV_NAMES) == {"point_nav", "reacher", "hopper", "pendulum"}
+
+
+@pytest.mark.parametrize("name,brax_name", [("reacher", "reacher"), ("hopper", "hopper"),
+                                            ("pendulum", "inverted_pendulum")])
+def test_mjx_envs_step_under_jit_vmap(name, brax_name):
+  env = make_env(name, episode_length=4)
+  keys = _keys(3, seed=1)
+  state = jax.jit(env.reset)(keys)
+  assert state.obs.shape == (3, env.observation_size)
+  # Brax's semantics: the same observation as Brax's own environment for the same key.
+  ref = jax.jit(jax.vmap(brax_envs.get_environment(brax_name, backend="mjx").reset))(keys)
+  np.testing.assert_allclose(state.obs, ref.obs, rtol=1e-5, atol=1e-6)
+
+  def body(s, k):
+    s = env.step(s, jax.random.uniform(k, (3, env.action_size), minval=-1, maxval=1))
+    return s, (s.reward, s.done)
+
+  _, (reward, done) = jax.jit(lambda s: jax.lax.scan(body, s, _keys(4, 2)))(state)
+  assert reward.shape == (4, 3) and bool(jnp.isfinite(reward).all())
+  # Time limit at 4 steps (or earlier termination, for the hopper and pendulum).
+  assert bool((done.max(axis=0) == 1).all())

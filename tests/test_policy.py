@@ -1,0 +1,179 @@
+"""PPO and TRPO: known answers, equality with Brax's PPO loss, laws, and learning on point_nav."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from brax.training import types as brax_types
+from brax.training.agents.ppo import losses as brax_losses
+
+from infomax.config import NetworkConfig, PPOConfig, RLConfig, TRPOConfig
+from infomax.envs import make_env
+from infomax.policy.ppo import clipped_surrogate, gae, make_ppo, ppo_loss
+from infomax.policy.trpo import conjugate_gradient, gaussian_kl, make_trpo
+from infomax.rl import evaluate, make_trainer
+from infomax.rollout import collect
+from infomax.types import Transition
+
+SMALL_NET = NetworkConfig(policy_hidden=(32, 32), value_hidden=(64, 64))
+
+
+def _transition(t, b, done=None, truncation=None, reward=None):
+  z = jnp.zeros((t, b))
+  return Transition(obs=jnp.zeros((t, b, 1)), action=jnp.zeros((t, b, 1)),
+                    raw_action=jnp.zeros((t, b, 1)), log_prob=z, dist_params=jnp.zeros((t, b, 2)),
+                    true_reward=z if reward is None else reward,
+                    done=z if done is None else done,
+                    truncation=z if truncation is None else truncation,
+                    next_obs=jnp.zeros((t, b, 1)), episode_return=z, metrics={})
+
+
+def test_gae_known_answers():
+  r = jnp.ones((3, 1))
+  # lambda = 1, gamma = 0.5, V = 0: A2 = 1, A1 = 1 + 0.5 * 1 = 1.5, A0 = 1 + 0.5 * 1.5 = 1.75
+  _, adv = gae(_transition(3, 1), r, jnp.zeros((3, 1)), jnp.zeros(1), 0.5, 1.0)
+  np.testing.assert_allclose(adv[:, 0], [1.75, 1.5, 1.0])
+  # Termination at t = 1 cuts the bootstrap: A1 = 1, A0 = 1 + 0.5 * 1 = 1.5, A2 = 1.
+  done = jnp.array([[0.0], [1.0], [0.0]])
+  _, adv = gae(_transition(3, 1, done=done), r, jnp.zeros((3, 1)), jnp.zeros(1), 0.5, 1.0)
+  np.testing.assert_allclose(adv[:, 0], [1.5, 1.0, 1.0])
+  # lambda = 0, V = 0.5, bootstrap V_3 = 2, gamma = 0.5. TD errors:
+  # delta_0 = delta_1 = 1 + 0.5 * 0.5 - 0.5 = 0.75, delta_2 = 1 + 0.5 * 2 - 0.5 = 1.5, so the
+  # targets are vs_t = V_t + delta_t = [1.25, 1.25, 2.0]. Brax's advantage is
+  # A_t = r_t + gamma * vs_{t+1} - V_t (vs_3 = V_3 = 2):
+  # A_0 = 1 + 0.5 * 1.25 - 0.5 = 1.125, A_1 = 1 + 0.5 * 2 - 0.5 = 1.5, A_2 = 1.5.
+  vs, adv = gae(_transition(3, 1), r, jnp.full((3, 1), 0.5), jnp.full(1, 2.0), 0.5, 0.0)
+  np.testing.assert_allclose(vs[:, 0], [1.25, 1.25, 2.0])
+  np.testing.assert_allclose(adv[:, 0], [1.125, 1.5, 1.5])
+  # Truncation (time limit) zeroes the advantage of that step.
+  trunc = jnp.array([[0.0], [1.0], [0.0]])
+  _, adv = gae(_transition(3, 1, done=trunc, truncation=trunc), r, jnp.zeros((3, 1)),
+               jnp.zeros(1), 0.5, 1.0)
+  assert float(adv[1, 0]) == 0.0
+
+
+def test_clipped_surrogate_known_answer():
+  # rho = 1.5, eps = 0.2: A = +1 -> min(1.5, 1.2) = 1.2; A = -1 -> min(-1.5, -1.2) = -1.5.
+  # loss = -mean(1.2, -1.5) = 0.15
+  loss = clipped_surrogate(jnp.log(jnp.array([1.5, 1.5])), jnp.array([1.0, -1.0]), 0.2)
+  np.testing.assert_allclose(loss, 0.15, rtol=1e-6)
+
+
+def test_ppo_loss_equals_brax_loss():
+  t, b, obs_dim, act_dim = 5, 4, 3, 2
+  cfg = PPOConfig(network=SMALL_NET, entropy_cost=0.01, discounting=0.9, reward_scaling=2.0)
+  ppo = make_ppo(obs_dim, act_dim, b, cfg)
+  state = ppo.init(jax.random.PRNGKey(0))
+  ks = jax.random.split(jax.random.PRNGKey(1), 8)
+  obs = jax.random.normal(ks[0], (t, b, obs_dim))
+  raw = jax.random.normal(ks[1], (t, b, act_dim))
+  done = (jax.random.uniform(ks[2], (t, b)) < 0.2).astype(jnp.float32)
+  trunc = done * (jax.random.uniform(ks[3], (t, b)) < 0.5)
+  data = Transition(obs=obs, action=jnp.tanh(raw), raw_action=raw,
+                    log_prob=jax.random.normal(ks[4], (t, b)) - 2.0,
+                    dist_params=jax.random.normal(ks[5], (t, b, 2 * act_dim)),
+                    true_reward=jnp.zeros((t, b)), done=done, truncation=trunc,
+                    next_obs=jax.random.normal(ks[6], (t, b, obs_dim)),
+                    episode_return=jnp.zeros((t, b)), metrics={})
+  reward = jax.random.normal(ks[7], (t, b))
+  ours, _ = ppo_loss(state.params, state.normalizer, data, reward, jax.random.PRNGKey(3),
+                     ppo.networks, cfg)
+  bm = lambda x: jnp.swapaxes(x, 0, 1)  # Brax's loss takes batch-major [B, T]
+  brax_data = brax_types.Transition(
+      observation=bm(obs), action=bm(data.action), reward=bm(reward), discount=bm(1 - done),
+      next_observation=bm(data.next_obs),
+      extras={"policy_extras": {"raw_action": bm(raw), "log_prob": bm(data.log_prob),
+                                "distribution_params": bm(data.dist_params)},
+              "state_extras": {"truncation": bm(trunc)}})
+  theirs, _ = brax_losses.compute_ppo_loss(
+      brax_losses.PPONetworkParams(policy=state.params.policy, value=state.params.value),
+      state.normalizer, brax_data, jax.random.PRNGKey(3), ppo.networks,
+      entropy_cost=0.01, discounting=0.9, reward_scaling=2.0, gae_lambda=cfg.gae_lambda,
+      clipping_epsilon=cfg.clipping_epsilon, normalize_advantage=True,
+      vf_coefficient=cfg.vf_coefficient)
+  np.testing.assert_allclose(ours, theirs, rtol=1e-5)
+
+
+def test_conjugate_gradient_known_answer():
+  # [[4, 1], [1, 3]] x = [1, 2]  ->  x = [1/11, 7/11]
+  a = jnp.array([[4.0, 1.0], [1.0, 3.0]])
+  x = jax.jit(lambda b: conjugate_gradient(lambda v: a @ v, b, 10))(jnp.array([1.0, 2.0]))
+  np.testing.assert_allclose(x, [1 / 11, 7 / 11], rtol=1e-5)
+
+
+def _point_nav_batch(optimizer, num_envs=16, seed=0):
+  env = make_env("point_nav")
+  state = optimizer.init(jax.random.PRNGKey(seed))
+  env_state = env.reset(jax.random.split(jax.random.PRNGKey(seed + 1), num_envs))
+  _, data = collect(env, lambda o, k: optimizer.act(state, o, k), env_state,
+                    jax.random.PRNGKey(seed + 2), 20)
+  return state, data
+
+
+def test_trpo_step_respects_kl_constraint():
+  cfg = TRPOConfig(network=SMALL_NET, max_kl=0.01)
+  trpo = make_trpo(2, 2, 16, cfg)
+  state, data = _point_nav_batch(trpo)
+  new, metrics = jax.jit(trpo.update)(state, data, data.true_reward, jax.random.PRNGKey(9))
+  dist = trpo.networks.parametric_action_distribution
+  apply = lambda p: trpo.networks.policy_network.apply(state.normalizer, p, data.obs)
+  kl = float(jnp.mean(gaussian_kl(dist, apply(state.params.policy), apply(new.params.policy))))
+  assert 0.0 < kl <= cfg.max_kl * (1 + 1e-4)
+  np.testing.assert_allclose(kl, metrics["kl"], rtol=1e-4)
+  assert float(metrics["surrogate_gain"]) > 0
+
+
+def test_policy_uses_the_reward_argument_not_the_true_reward():
+  ppo = make_ppo(2, 2, 16, PPOConfig(network=SMALL_NET))
+  state, data = _point_nav_batch(ppo)
+  update = jax.jit(ppo.update)
+  key = jax.random.PRNGKey(4)
+  a, _ = update(state, data, data.true_reward, key)
+  # Changing true_reward with the reward argument fixed changes nothing ...
+  b, _ = update(state, data._replace(true_reward=-data.true_reward), data.true_reward, key)
+  # ... while changing the reward argument does.
+  c, _ = update(state, data, -data.true_reward, key)
+  same = jax.tree.map(lambda x, y: bool(jnp.array_equal(x, y)), a.params, b.params)
+  assert all(jax.tree.leaves(same))
+  diff = jax.tree.map(lambda x, y: bool(jnp.array_equal(x, y)), a.params, c.params)
+  assert not all(jax.tree.leaves(diff))
+
+
+def _point_nav_trainer(algo, num_iterations):
+  from infomax.presets import preset
+
+  pre = preset("point_nav")
+  env = make_env("point_nav", **pre.env_overrides)
+  rl = RLConfig(num_envs=pre.rl.num_envs, unroll_length=pre.rl.unroll_length,
+                num_iterations=num_iterations, algo=algo)
+  return env, make_trainer(env, rl, pre.algo_config(algo))
+
+
+@pytest.mark.parametrize("algo", ["ppo", "trpo"])
+def test_learns_point_nav_on_true_reward(algo):
+  env, trainer = _point_nav_trainer(algo, 80)
+  state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+  state, metrics = jax.jit(trainer.run)(state, jax.random.split(jax.random.PRNGKey(1), 80))
+  opt = trainer.optimizer
+  ev = jax.jit(lambda s, k: evaluate(env, lambda o, kk: opt.mode(s.policy, o), k, 16))(
+      state, jax.random.PRNGKey(2))
+  # The start (0, 0) is ||(1.5, -1.5)|| = 2.12 from the goal; a random policy ends about there.
+  final = float(ev["final_distance"].mean())
+  assert final < 0.5, final
+  returns = np.asarray(metrics["episode_return"])
+  assert np.nanmean(returns[-10:]) > np.nanmean(returns[:5]) + 30
+
+
+def test_same_key_same_result_no_recompile():
+  env, trainer = _point_nav_trainer("ppo", 3)
+  init, run = jax.jit(trainer.init), jax.jit(trainer.run)
+  keys = jax.random.split(jax.random.PRNGKey(1), 3)
+  s0 = init(jax.random.PRNGKey(0))
+  a, ma = run(s0, keys)
+  b, mb = run(init(jax.random.PRNGKey(0)), keys)
+  c, _ = run(s0, jax.random.split(jax.random.PRNGKey(2), 3))
+  assert run._cache_size() == 1 and init._cache_size() == 1
+  leaves = lambda s: jax.tree.leaves(s.policy.params)
+  assert all(bool(jnp.array_equal(x, y)) for x, y in zip(leaves(a), leaves(b)))
+  np.testing.assert_array_equal(ma["policy_loss"], mb["policy_loss"])
+  assert not all(bool(jnp.array_equal(x, y)) for x, y in zip(leaves(a), leaves(c)))
