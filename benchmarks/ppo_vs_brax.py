@@ -17,8 +17,6 @@ Writes a JSON record with --json PATH.
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import functools
 import json
 import math
 import platform
@@ -35,6 +33,7 @@ if not hasattr(jax, "device_put_replicated"):
   jax.device_put_replicated = lambda x, devices: jax.tree.map(
       lambda a: jnp.stack([jnp.asarray(a)] * len(devices)), x)
 
+import brax  # noqa: E402
 from brax import envs as brax_envs  # noqa: E402
 from brax.training.agents.ppo import train as brax_ppo  # noqa: E402
 
@@ -98,29 +97,31 @@ def run_brax(name, p, num_envs, timesteps, backend, seed, env):
   base = brax_envs.get_environment(p["brax_name"], backend=backend)
   times = [time.perf_counter()]
   brax_metrics = {}
+  epoch_sps = []
 
   def progress(step, metrics):
     times.append(time.perf_counter())
     brax_metrics.update({k: float(v) for k, v in metrics.items() if np.ndim(v) == 0})
+    if "training/sps" in metrics:
+      epoch_sps.append(float(metrics["training/sps"]))
 
   make_policy, params, _ = brax_ppo.train(
-      environment=base, num_timesteps=timesteps, num_evals=2, episode_length=p["episode_length"],
+      environment=base, num_timesteps=timesteps, num_evals=5, episode_length=p["episode_length"],
       action_repeat=p["action_repeat"], num_envs=num_envs, batch_size=num_envs // p["num_minibatches"],
       num_minibatches=p["num_minibatches"], unroll_length=p["unroll_length"],
       num_updates_per_batch=p["num_updates_per_batch"], discounting=p["discounting"],
       learning_rate=p["learning_rate"], entropy_cost=p["entropy_cost"],
       reward_scaling=p["reward_scaling"], normalize_observations=True, gae_lambda=0.95,
       clipping_epsilon=0.3, seed=seed, progress_fn=progress, num_eval_envs=128)
-  # Brax reports (step 0 eval, final eval); the training epoch between them includes its
-  # compilation, so sps from Brax's own 'training/sps' (timed inside train) is used.
+  # Brax times each training epoch itself ('training/sps'); its first epoch includes compilation,
+  # so the last of the four epochs is the steady-state figure, as ours is timed after compiling.
   k_eval = jax.random.split(jax.random.PRNGKey(seed), 3)[2]
   ev = {}
   for det in (True, False):
     pol = make_policy(params, deterministic=det)
     ev[det] = float(jnp.mean(jax.jit(lambda k: evaluate(env, lambda o, kk: pol(o, kk)[0], k, 128))(
         k_eval)["episode_return"]))
-  return dict(env_steps=int(brax_metrics.get("training/env_steps", timesteps)) if False else timesteps,
-              sps=brax_metrics.get("training/sps", float("nan")),
+  return dict(env_steps=timesteps, sps=epoch_sps[-1] if epoch_sps else float("nan"),
               walltime_s=times[-1] - times[0], brax_eval=brax_metrics.get("eval/episode_reward"),
               eval_det=ev[True], eval_stoch=ev[False])
 
@@ -136,7 +137,7 @@ def main(argv=None):
   args = ap.parse_args(argv)
   device = jax.devices()[0]
   header = dict(device=f"{device.platform}:{device.device_kind}", jax=jax.__version__,
-                brax=brax_envs.__name__ and __import__("brax").__version__,
+                brax=brax.__version__,
                 python=platform.python_version(), date=time.strftime("%Y-%m-%d"),
                 command=" ".join([sys.executable.split("/")[-1]] + sys.argv))
   print(json.dumps(header), flush=True)
@@ -153,6 +154,9 @@ def main(argv=None):
     rows.append(dict(env=name, num_envs=args.num_envs, ours=ours, brax=theirs,
                      return_ratio=ours["eval_det"] / theirs["eval_det"] if theirs["eval_det"] else None,
                      sps_ratio=ours["sps"] / theirs["sps"]))
+    if args.json:  # after every env, so a later failure keeps what was measured
+      with open(args.json, "w") as f:
+        json.dump(dict(header, rows=rows), f, indent=1)
   print()
   print(f"device: {header['device']}   jax {header['jax']}   brax {header['brax']}   {header['date']}")
   fmt = "{:<9} {:>7} {:>11} {:>12} {:>12} {:>12} {:>12} {:>11} {:>11} {:>7}"
@@ -163,9 +167,6 @@ def main(argv=None):
                      f"{r['brax']['eval_det']:.1f}", f"{r['ours']['eval_stoch']:.1f}",
                      f"{r['brax']['eval_stoch']:.1f}", f"{r['ours']['sps']:.0f}",
                      f"{r['brax']['sps']:.0f}", f"{r['sps_ratio']:.2f}"))
-  if args.json:
-    with open(args.json, "w") as f:
-      json.dump(dict(header, rows=rows), f, indent=1)
 
 
 if __name__ == "__main__":
