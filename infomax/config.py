@@ -150,6 +150,39 @@ class RLConfig:
     return self.env_steps_per_iteration * self.num_iterations
 
 
+LABEL_SCHEDULES = ("constant", "anneal")
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopConfig:
+  """The preference-learning cycle's schedule (the seed's Algorithm 1)."""
+
+  num_cycles: int = 100
+  """Cycles of rollout + policy update (+ a labelling round on the schedule)."""
+  label_budget: int = 200
+  """N, the total number of queries sent to the labeller in the run (exactly)."""
+  label_every: int = 5
+  """A labelling round every n cycles, starting with cycle 0."""
+  schedule: str = "anneal"
+  """constant: the budget split evenly over the rounds; anneal: round r gets a share
+  proportional to c / (c + r) with c = anneal_scale * rounds (Christiano et al. 2017 request
+  labels at a rate proportional to 2e6 / (T + 2e6) after T env steps)."""
+  anneal_scale: float = 0.25
+  """c / rounds of the anneal schedule; larger is flatter."""
+  reward_fit_steps: int = 100
+  """Reward-model Adam steps after each labelling round."""
+
+  def __post_init__(self):
+    _positive(self, "num_cycles", "label_budget", "label_every", "anneal_scale",
+              "reward_fit_steps")
+    _check(self.schedule in LABEL_SCHEDULES, "schedule", self.schedule, ", ".join(LABEL_SCHEDULES))
+
+  @property
+  def num_rounds(self) -> int:
+    """Labelling rounds in the run: cycles 0, n, 2n, ... below num_cycles."""
+    return -(-self.num_cycles // self.label_every)
+
+
 
 # ---------------------------------------------------------------------------------------------
 # Reward models (infomax.reward)
@@ -203,3 +236,74 @@ class RewardConfig:
     _check(self.policy_reward in POLICY_REWARD_MODES, "policy_reward", self.policy_reward,
            ", ".join(POLICY_REWARD_MODES))
     _check(0 <= self.norm_decay <= 1, "norm_decay", self.norm_decay, "0 <= value <= 1")
+
+
+# ---------------------------------------------------------------------------------------------
+# Query selection (infomax.query)
+
+QUERY_SCHEMES = ("infogain", "bald", "random", "ensemble")
+IG_ESTIMATORS = ("second_order", "exact")
+MAX_QUERY_SEGMENTS = 46340
+"""Largest number of candidate segments m: pair indices i * m + j stay below 2^31."""
+
+
+@dataclasses.dataclass(frozen=True)
+class QueryConfig:
+  """Which segment pairs to send for labelling (the seed's Algorithm 1, lines 4-7 and 9)."""
+
+  scheme: str = "infogain"
+  """infogain (expected one-step KL of the posterior, the method), bald (exact mutual
+  information I(mu; theta)), random (uniform) or ensemble (disagreement of an ensemble)."""
+  estimator: str = "second_order"
+  """infogain: second_order (VIME's step lambda H^-1 g, KL ~ 1/2 lambda^2 g^T H^-1 g) or exact
+  (a plain gradient step lambda g, then the closed-form KL)."""
+  step_size: float = 1.0
+  """infogain: lambda. second_order: 1 is the Newton step on the one-label ELBO whose prior is
+  the current posterior, and makes the KL match BALD to first order in the posterior variance;
+  the ranking does not depend on it (the KL is lambda^2 times a score). exact: the plain step
+  moves mu by lambda g, so lambda has units of a variance; use about sigma^2 (e.g. 1e-4 for
+  sigma = 0.01) for a KL of the second-order estimator's scale."""
+  num_samples: int = 8
+  """infogain / bald: posterior samples S, shared by every pair and outcome."""
+  chunk_size: int = 1024
+  """Pairs scored at once; infogain holds chunk_size * S * |theta| gradient entries."""
+  segment_length: int = 25
+  """T, steps per segment."""
+  num_candidates: int = 64
+  """m, segments cut from the current rollouts."""
+  num_pairs: int | None = None
+  """Candidate pairs scored per round: None for all m (m - 1) / 2, else a random subset of
+  distinct pairs of this size."""
+  top_t: int = 10
+  """Pairs selected per round (the highest scores, no pair twice)."""
+  log_tie_min: float = -10.0
+  """Lower bound of psi = log nu of the tie model; with no ties in the data psi reaches it and
+  p(tie) <= e^psi / 2 ~ 2e-5."""
+  log_tie_max: float = 5.0
+  """Upper bound of psi = log nu."""
+  tie_fit_steps: int = 20
+  """Newton steps of the tie model's maximum-likelihood fit."""
+
+  def __post_init__(self):
+    _check(self.scheme in QUERY_SCHEMES, "scheme", self.scheme, ", ".join(QUERY_SCHEMES))
+    _check(self.estimator in IG_ESTIMATORS, "estimator", self.estimator,
+           ", ".join(IG_ESTIMATORS))
+    _positive(self, "step_size", "num_samples", "chunk_size", "segment_length", "top_t",
+              "tie_fit_steps")
+    _check(2 <= self.num_candidates <= MAX_QUERY_SEGMENTS, "num_candidates",
+           self.num_candidates, f"an integer, 2 <= value <= {MAX_QUERY_SEGMENTS}")
+    all_pairs = self.num_candidates * (self.num_candidates - 1) // 2
+    _check(self.num_pairs is None or 1 <= self.num_pairs <= all_pairs, "num_pairs",
+           self.num_pairs, f"None or 1 <= value <= num_candidates * (num_candidates - 1) / 2 "
+           f"= {all_pairs}")
+    _check(self.top_t <= self.pairs_per_round, "top_t", self.top_t,
+           f"at most the {self.pairs_per_round} candidate pairs per round")
+    _check(self.log_tie_min < self.log_tie_max, "log_tie_min", self.log_tie_min,
+           f"a number < log_tie_max = {self.log_tie_max}")
+
+  @property
+  def pairs_per_round(self) -> int:
+    """N, the candidate pairs scored per round."""
+    if self.num_pairs is None:
+      return self.num_candidates * (self.num_candidates - 1) // 2
+    return self.num_pairs

@@ -1,0 +1,45 @@
+"""Query selection: which segment pairs to label (the seed's section 4.2 and Algorithm 1).
+
+- ``info_gain``: the method. IG = sum_mu p_psi(mu) KL(q(phi'_mu) || q(phi)), phi'_mu one update
+  on the label mu; VIME's second-order estimator or a gradient step with the exact KL; one
+  backward pass per posterior sample shared by the three outcomes; ``info_gain_reference`` is
+  the per-pair autodiff oracle.
+- ``bald``: the exact mutual information I(mu; theta) from posterior samples.
+- ``baselines``: uniform random and ensemble disagreement (Christiano et al. 2017).
+- ``label_model``: the three-outcome label model p_psi(mu | sigma^1, sigma^2), Davidson ties on
+  the posterior predictive, psi fitted by maximum likelihood.
+- ``candidates``: segments cut from rollouts, their pairs, top-t selection without repeats.
+- ``selector``: ``make_query_selector(QueryConfig, RewardConfig) -> QuerySelector``.
+
+Every scorer takes candidate pairs [N, 2, T, D] and works through them in chunks, so memory does
+not grow with N beyond the [N] scores.
+"""
+
+from infomax.query.bald import bald, mutual_information
+from infomax.query.baselines import ensemble_disagreement, random_scores
+from infomax.query.candidates import (Segments, cut_segments, gather_pairs, num_all_pairs,
+                                      pair_indices, select_top, unrank_pairs)
+from infomax.query.info_gain import (InfoGainTerms, gradient_step_kl, info_gain,
+                                     info_gain_reference, info_gain_terms,
+                                     info_gain_terms_from_noise, kl_hessian_diag,
+                                     second_order_kl)
+from infomax.query.label_model import (LEFT_OUTCOME, NUM_OUTCOMES, RIGHT_OUTCOME, TIE_OUTCOME,
+                                       LabelModel, fit_label_model, fit_log_tie,
+                                       init_label_model, label_outcomes, outcome_log_probs,
+                                       outcome_scores, predictive_log_probs, return_difference,
+                                       return_differences, tie_log_likelihood)
+from infomax.query.posterior import perturb, posterior_noise
+from infomax.query.selector import Candidates, Query, QuerySelector, make_query_selector
+
+__all__ = [
+    "Candidates", "InfoGainTerms", "LEFT_OUTCOME", "LabelModel", "NUM_OUTCOMES", "Query",
+    "QuerySelector", "RIGHT_OUTCOME", "Segments", "TIE_OUTCOME", "bald", "cut_segments",
+    "ensemble_disagreement", "fit_label_model", "fit_log_tie", "gather_pairs",
+    "gradient_step_kl", "info_gain", "info_gain_reference", "info_gain_terms",
+    "info_gain_terms_from_noise",
+    "init_label_model", "kl_hessian_diag", "label_outcomes", "make_query_selector",
+    "mutual_information", "num_all_pairs", "outcome_log_probs", "outcome_scores",
+    "pair_indices", "perturb", "posterior_noise", "predictive_log_probs", "random_scores",
+    "return_difference", "return_differences", "second_order_kl", "select_top",
+    "tie_log_likelihood", "unrank_pairs",
+]

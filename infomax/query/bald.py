@@ -1,0 +1,67 @@
+"""BALD: the exact mutual information between a label and the reward function.
+
+    I(mu; theta | sigma^1, sigma^2) = H[E_theta p(mu | theta)] - E_theta H[p(mu | theta)]
+
+(Houlsby et al. 2011, "Bayesian active learning for classification and preference learning"),
+with p(mu | theta) the three-outcome likelihood of ``label_model`` and the expectations over S
+samples theta_s ~ q(theta; phi). This is the quantity the one-step KL of ``info_gain``
+approximates: the expected KL from posterior to updated posterior is the mutual information.
+Only forward passes are needed. 0 <= I <= log 3 for three outcomes (Jensen; the entropy of a
+three-way distribution is at most log 3).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from infomax.query._batching import map_pairs
+from infomax.query.label_model import outcome_log_probs, return_differences
+from infomax.query.posterior import perturb, posterior_noise
+from infomax.reward import bnn
+from infomax.types import PRNGKey
+
+
+def _entropy(log_p: jax.Array) -> jax.Array:
+  """-sum_k p_k log p_k over the last axis; outcomes with p = 0 (log p = -inf) contribute 0."""
+  return -jnp.sum(jnp.where(jnp.isfinite(log_p), jnp.exp(log_p) * log_p, 0.0), axis=-1)
+
+
+def mutual_information(log_probs: jax.Array) -> jax.Array:
+  """H[(1/S) sum_s p_s] - (1/S) sum_s H[p_s] from per-sample log-probabilities.
+
+  Args:
+    log_probs: log p(mu | theta_s) [S, ..., K].
+
+  Returns:
+    The mutual information, nats, [...].
+  """
+  num_samples = log_probs.shape[0]
+  log_mean = jax.nn.logsumexp(log_probs, axis=0) - jnp.log(jnp.float32(num_samples))
+  return _entropy(log_mean) - jnp.mean(_entropy(log_probs), axis=0)
+
+
+def bald(q: bnn.MeanField, pairs: jax.Array, key: PRNGKey, log_tie: jax.Array, *,
+         num_samples: int, chunk_size: int = 1024) -> jax.Array:
+  """BALD scores I(mu; theta) of N candidate pairs, nats, [N].
+
+  The S samples theta_s are drawn once (``posterior.posterior_noise``) and shared by every pair:
+  the same draws as ``info_gain`` with the same key.
+
+  Args:
+    q: the reward posterior.
+    pairs: candidate pairs [N, 2, T, D].
+    key: PRNG key of the posterior samples.
+    log_tie: psi of the label model, scalar.
+    num_samples: S, static.
+    chunk_size: pairs per chunk, static.
+
+  Returns:
+    Mutual information per pair, [N], in [0, log 3].
+  """
+  thetas = perturb(q, posterior_noise(q, key, num_samples))
+
+  def score(pair):
+    return mutual_information(outcome_log_probs(return_differences(thetas, pair), log_tie))
+
+  return map_pairs(score, pairs, chunk_size)

@@ -1,0 +1,140 @@
+"""``make_query_selector(cfg, reward_cfg) -> QuerySelector``: one interface over the four schemes.
+
+The preference loop calls only these functions, so information gain, BALD, random and ensemble
+disagreement are swapped by ``QueryConfig.scheme`` alone. A round (the seed's Algorithm 1,
+lines 4-7 and 9):
+
+    label_model = selector.fit_label_model(params, buffer, k_fit)
+    candidates = selector.propose(rollout, k_propose)
+    query = selector.select(params, label_model, candidates, k_select)
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from infomax.config import QueryConfig, RewardConfig
+from infomax.query import candidates as cand
+from infomax.query import label_model as lm
+from infomax.query.bald import bald
+from infomax.query.baselines import ensemble_disagreement, random_scores
+from infomax.query.info_gain import info_gain
+from infomax.reward.buffer import LabelBuffer
+from infomax.types import PRNGKey, Transition
+
+_SCHEME_MODELS = {"infogain": ("bnn",), "bald": ("bnn",), "ensemble": ("ensemble",),
+                  "random": ("bnn", "mlp", "ensemble")}
+
+
+class Candidates(NamedTuple):
+  """One round's candidates.
+
+  Attributes:
+    segments: the m segments cut from the rollout (``candidates.Segments``).
+    pairs: the N candidate pairs as segment indices, [N, 2] int32, i < j.
+  """
+
+  segments: cand.Segments
+  pairs: jax.Array
+
+
+class Query(NamedTuple):
+  """The t selected pairs, in decreasing score order.
+
+  Attributes:
+    index: indices into ``Candidates.pairs``, [t] int32.
+    pairs: segment indices, [t, 2] int32.
+    score: the scheme's score of each pair, [t].
+    valid: False for padding when fewer than t distinct pairs exist, [t] bool.
+    seg1: left segments (o, a), [t, T, D].
+    seg2: right segments, [t, T, D].
+    true_reward1: the environment's rewards along seg1, [t, T].
+    true_reward2: along seg2, [t, T].
+  """
+
+  index: jax.Array
+  pairs: jax.Array
+  score: jax.Array
+  valid: jax.Array
+  seg1: jax.Array
+  seg2: jax.Array
+  true_reward1: jax.Array
+  true_reward2: jax.Array
+
+
+class QuerySelector(NamedTuple):
+  """Query selection as pure, jit-compatible functions. ``params`` is the reward model's
+  ``RewardState.params``: a ``MeanField`` (bnn) or member-stacked ``Params`` (ensemble).
+
+  Attributes:
+    init_label_model: ``() -> LabelModel`` with psi = ``cfg.log_tie_min`` (no ties yet).
+    fit_label_model: ``(params, buffer, key) -> LabelModel``: psi by maximum likelihood on the
+      buffer's labels (bnn schemes; the initial model otherwise).
+    propose: ``(rollout Transition[T_roll, B], key) -> Candidates``: m segments and N pairs.
+    score: ``(params, label_model, pairs [N, 2, T, D], key) -> [N]``, higher is more worth a label.
+    select: ``(params, label_model, candidates, key) -> Query``: score and keep the top t.
+  """
+
+  init_label_model: Callable[[], lm.LabelModel]
+  fit_label_model: Callable[[Any, LabelBuffer, PRNGKey], lm.LabelModel]
+  propose: Callable[[Transition, PRNGKey], Candidates]
+  score: Callable[[Any, lm.LabelModel, jax.Array, PRNGKey], jax.Array]
+  select: Callable[[Any, lm.LabelModel, Candidates, PRNGKey], Query]
+
+
+def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySelector:
+  """Builds the query scheme ``cfg.scheme`` for a reward model ``reward_cfg.model``.
+
+  Raises:
+    ValueError: if the scheme needs another reward model (infogain and bald: bnn; ensemble:
+      ensemble; random: any).
+  """
+  allowed = _SCHEME_MODELS[cfg.scheme]
+  if reward_cfg.model not in allowed:
+    raise ValueError(f"model={reward_cfg.model!r} is invalid for query scheme {cfg.scheme!r}; "
+                     f"allowed: {', '.join(allowed)}")
+
+  def init_label_model():
+    return lm.init_label_model(cfg.log_tie_min)
+
+  def fit_label_model(params, buffer, key):
+    if reward_cfg.model != "bnn":
+      return init_label_model()
+    return lm.fit_label_model(params, buffer, key, num_samples=cfg.num_samples,
+                              log_tie_min=cfg.log_tie_min, log_tie_max=cfg.log_tie_max,
+                              num_steps=cfg.tie_fit_steps, chunk_size=cfg.chunk_size)
+
+  def propose(rollout, key):
+    k_segments, k_pairs = jax.random.split(key)
+    segments = cand.cut_segments(rollout, k_segments, cfg.num_candidates, cfg.segment_length)
+    pairs = cand.pair_indices(k_pairs, cfg.num_candidates, cfg.num_pairs)
+    return Candidates(segments=segments, pairs=pairs)
+
+  def score(params, label_model, pairs, key):
+    if cfg.scheme == "infogain":
+      return info_gain(params, pairs, key, label_model.log_tie, num_samples=cfg.num_samples,
+                       step_size=cfg.step_size, estimator=cfg.estimator,
+                       chunk_size=cfg.chunk_size)
+    if cfg.scheme == "bald":
+      return bald(params, pairs, key, label_model.log_tie, num_samples=cfg.num_samples,
+                  chunk_size=cfg.chunk_size)
+    if cfg.scheme == "ensemble":
+      return ensemble_disagreement(params, pairs, cfg.chunk_size)
+    return random_scores(key, pairs.shape[0])
+
+  def select(params, label_model, candidates, key):
+    segments = candidates.segments
+    scores = score(params, label_model, cand.gather_pairs(segments.features, candidates.pairs),
+                   key)
+    index, valid = cand.select_top(scores, candidates.pairs, cfg.top_t)
+    chosen = candidates.pairs[index]
+    i, j = chosen[:, 0], chosen[:, 1]
+    return Query(index=index, pairs=chosen, score=scores[index], valid=valid,
+                 seg1=segments.features[i], seg2=segments.features[j],
+                 true_reward1=segments.true_reward[i], true_reward2=segments.true_reward[j])
+
+  return QuerySelector(init_label_model=init_label_model, fit_label_model=fit_label_model,
+                       propose=propose, score=score, select=select)

@@ -1,0 +1,532 @@
+"""Query selection: known answers, fast path vs per-pair autodiff, laws, bounds and point_nav."""
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.flatten_util import ravel_pytree
+
+from infomax.config import QueryConfig, RewardConfig
+from infomax.envs.point_nav import PointNav
+from infomax.query import (bald, cut_segments, ensemble_disagreement, fit_label_model,
+                           fit_log_tie, gradient_step_kl, info_gain, info_gain_reference,
+                           info_gain_terms, info_gain_terms_from_noise, kl_hessian_diag,
+                           label_outcomes, make_query_selector, mutual_information,
+                           outcome_log_probs, outcome_scores, pair_indices, perturb,
+                           posterior_noise,
+                           random_scores, return_differences, second_order_kl, select_top,
+                           tie_log_likelihood, unrank_pairs)
+from infomax.reward import (LEFT, RIGHT, TIE, Dense, MeanField, add, bnn, init_buffer,
+                            make_reward_model)
+from infomax.reward.bnn import inverse_softplus
+from infomax.types import Transition
+
+IG_STATIC = ("num_samples", "step_size", "estimator", "chunk_size")
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2, 3, 4))
+def _posterior(key, input_size=3, hidden=(8, 8), mean_scale=3.0, std=0.3):
+  """A random posterior: scaled-up initial means (returns far from 0) and scattered sigmas."""
+  k_mu, k_rho = jax.random.split(key)
+  q = bnn.init_mean_field(k_mu, input_size, hidden, std)
+  leaves, treedef = jax.tree.flatten(q.rho)
+  keys = jax.random.split(k_rho, len(leaves))
+  rho = [r + 0.5 * jax.random.normal(k, r.shape) for r, k in zip(leaves, keys)]
+  return MeanField(mu=jax.tree.map(lambda m: mean_scale * m, q.mu),
+                   rho=jax.tree.unflatten(treedef, rho))
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2, 3))
+def _pairs(key, n, t=4, d=3):
+  return jax.random.normal(key, (n, 2, t, d))
+
+
+def _rel_err(a, b):
+  a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+  return np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-30))
+
+
+# ---------------------------------------------------------------------------------------------
+# Label model
+
+
+def test_label_model_known_answers():
+  # d = 0, psi = 0: softmax(0, 0, 0) = (1/3, 1/3, 1/3).
+  np.testing.assert_allclose(jnp.exp(outcome_log_probs(jnp.zeros(()), 0.0)), [1 / 3] * 3,
+                             rtol=1e-6)
+  # d = 0, psi = log 2: softmax(0, 0, log 2) = (1, 1, 2) / 4.
+  np.testing.assert_allclose(jnp.exp(outcome_log_probs(jnp.zeros(()), math.log(2.0))),
+                             [0.25, 0.25, 0.5], rtol=1e-6)
+  # psi = -inf is Bradley-Terry: d = 2 log 3 -> logits (log 3, -log 3), P(left) = 9 / (9 + 1).
+  np.testing.assert_allclose(
+      jnp.exp(outcome_log_probs(jnp.asarray(2 * math.log(3.0)), -jnp.inf)), [0.9, 0.1, 0.0],
+      rtol=1e-6, atol=1e-7)
+  # Scores at psi = -inf: (1 - sigmoid(d), -sigmoid(d), 1/2 - sigmoid(d)) = (0.1, -0.9, -0.4).
+  np.testing.assert_allclose(outcome_scores(jnp.asarray(2 * math.log(3.0)), -jnp.inf),
+                             [0.1, -0.9, -0.4], rtol=1e-5)
+  # LEFT, RIGHT, TIE -> one-hot outcomes.
+  np.testing.assert_array_equal(label_outcomes(jnp.asarray([LEFT, RIGHT, TIE])), np.eye(3))
+
+
+def test_outcome_scores_are_derivatives_of_log_probs():
+  d = jax.random.normal(jax.random.PRNGKey(0), (7,)) * 4.0
+  for psi in (-10.0, -1.0, 0.7):
+    jac = jax.vmap(jax.jacfwd(lambda x: outcome_log_probs(x, psi)))(d)
+    np.testing.assert_allclose(outcome_scores(d, psi), jac, rtol=1e-5, atol=1e-6)
+
+
+def _buffer(seg1, seg2, mu):
+  n, t, d = seg1.shape
+  return add(init_buffer(n + 2, t, d), seg1, seg2, jnp.asarray(mu), jnp.ones(n, bool))
+
+
+def test_fit_label_model_known_answers():
+  q = _posterior(jax.random.PRNGKey(0))
+  seg = _pairs(jax.random.PRNGKey(1), 4)[:, 0]
+  fit = jax.jit(lambda q, buf, k: fit_label_model(q, buf, k, num_samples=4, log_tie_min=-10.0,
+                                                 log_tie_max=5.0, num_steps=10, chunk_size=3))
+  # Identical segments: d = 0 under every theta, P(tie) = nu / (2 + nu). One tie in four labels
+  # (two slots stay empty): nu / (2 + nu) = 1/4 -> nu = 2/3, psi = log(2/3) = -0.405.
+  buf = _buffer(seg, seg, [LEFT, LEFT, RIGHT, TIE])
+  np.testing.assert_allclose(fit(q, buf, jax.random.PRNGKey(2)).log_tie, math.log(2 / 3),
+                             rtol=1e-5)
+  # No ties: the likelihood decreases in psi, which ends at the lower bound.
+  buf = _buffer(seg, seg[::-1], [LEFT, LEFT, RIGHT, RIGHT])
+  np.testing.assert_allclose(fit(q, buf, jax.random.PRNGKey(3)).log_tie, -10.0)
+  assert fit._cache_size() == 1
+
+
+def test_fit_log_tie_matches_grid_search():
+  k_d, k_o = jax.random.split(jax.random.PRNGKey(0))
+  diffs = 3.0 * jax.random.normal(k_d, (4, 40))
+  outcomes = jax.nn.one_hot(jax.random.categorical(k_o, jnp.log(jnp.array([0.4, 0.4, 0.2])),
+                                                   shape=(40,)), 3)
+  valid = jnp.arange(40) < 35
+  psi = fit_log_tie(diffs, outcomes, valid, log_tie_min=-10.0, log_tie_max=5.0, num_steps=20)
+  grid = jnp.linspace(-10.0, 5.0, 15001)  # spacing 1e-3
+  lik = jax.vmap(lambda p: tie_log_likelihood(p, diffs, outcomes, valid))(grid)
+  assert abs(float(psi) - float(grid[jnp.argmax(lik)])) < 2e-3
+  assert float(tie_log_likelihood(psi, diffs, outcomes, valid)) >= float(jnp.max(lik)) - 1e-4
+
+
+# ---------------------------------------------------------------------------------------------
+# KL pieces
+
+
+def test_kl_hessian_diag_matches_jax_hessian():
+  mu = (Dense(kernel=jnp.array([[0.3], [-1.2]]), bias=jnp.array([0.5])),)
+  rho = (Dense(kernel=jnp.array([[0.0], [-2.0]]), bias=jnp.array([1.5])),)
+  q = MeanField(mu=mu, rho=rho)
+  flat, unravel = ravel_pytree(q)
+  hess = jax.hessian(lambda v: bnn.kl_between(unravel(v), q))(flat)
+  diag, _ = ravel_pytree(kl_hessian_diag(q))
+  np.testing.assert_allclose(jnp.diag(hess), diag, rtol=1e-5)
+  np.testing.assert_allclose(hess - jnp.diag(jnp.diag(hess)), 0.0, atol=1e-5)
+  # rho = 0: sigma = log 2, H_mu = 1 / log(2)^2 = 2.0814, H_rho = 2 (1/2)^2 / log(2)^2 = 1.0407.
+  h = kl_hessian_diag(q)
+  np.testing.assert_allclose(h.mu[0].kernel[0, 0], 1 / math.log(2) ** 2, rtol=1e-6)
+  np.testing.assert_allclose(h.rho[0].kernel[0, 0], 0.5 / math.log(2) ** 2, rtol=1e-6)
+
+
+def _random_grad(q, key):
+  flat, unravel = ravel_pytree(q)
+  return unravel(jax.random.normal(key, flat.shape))
+
+
+def test_gradient_step_kl_is_the_closed_form_kl():
+  q = _posterior(jax.random.PRNGKey(0))
+  g = _random_grad(q, jax.random.PRNGKey(1))
+  # A large step, where forming phi' and bnn.kl_between loses nothing to rounding.
+  stepped = jax.tree.map(lambda p, gg: p + 0.5 * gg, q, g)
+  np.testing.assert_allclose(gradient_step_kl(q, g, 0.5), bnn.kl_between(stepped, q),
+                             rtol=1e-4)
+  # A tiny step, against the same formula in float64.
+  lam = 1e-4
+  mu, rho = (np.concatenate([np.ravel(np.asarray(x, np.float64)) for x in jax.tree.leaves(t)])
+             for t in (q.mu, q.rho))
+  g_mu, g_rho = (np.concatenate([np.ravel(np.asarray(x, np.float64)) for x in jax.tree.leaves(t)])
+                 for t in (g.mu, g.rho))
+  s, s2 = np.logaddexp(0, rho), np.logaddexp(0, rho + lam * g_rho)
+  kl64 = np.sum(np.log(s / s2) + (s2**2 + (lam * g_mu) ** 2) / (2 * s**2) - 0.5)
+  np.testing.assert_allclose(gradient_step_kl(q, g, lam), kl64, rtol=1e-5)
+
+
+def test_second_order_kl_is_the_kl_of_the_newton_step_to_second_order():
+  q = _posterior(jax.random.PRNGKey(0))
+  g = _random_grad(q, jax.random.PRNGKey(1))
+  h = kl_hessian_diag(q)
+  newton = jax.tree.map(lambda gg, hh: gg / hh, g, h)  # H^-1 g
+  # The exact KL of delta = lambda H^-1 g is 1/2 lambda^2 g^T H^-1 g + O(lambda^3): the ratio
+  # tends to 1 linearly in lambda.
+  errors = []
+  for lam in (1e-2, 1e-3):
+    ratio = gradient_step_kl(q, newton, lam) / second_order_kl(q, g, lam)
+    errors.append(abs(float(ratio) - 1.0))
+  assert errors[1] < 2e-2
+  assert errors[1] < errors[0] / 3
+
+
+def test_posterior_noise_shapes_and_laws():
+  q = _posterior(jax.random.PRNGKey(0))
+  draw = jax.jit(posterior_noise, static_argnums=2)
+  eps = draw(q, jax.random.PRNGKey(5), 3)
+  for e, m in zip(jax.tree.leaves(eps), jax.tree.leaves(q.mu)):
+    assert e.shape == (3,) + m.shape
+  flat = np.concatenate([np.ravel(e) for e in jax.tree.leaves(eps)])
+  assert abs(flat.mean()) < 0.15 and abs(flat.std() - 1.0) < 0.15  # 339 standard normals
+  assert len(np.unique(flat)) == flat.size  # no leaf reuses another's noise
+  for a, b in zip(jax.tree.leaves(eps), jax.tree.leaves(draw(q, jax.random.PRNGKey(5), 3))):
+    np.testing.assert_array_equal(a, b)
+  thetas = perturb(q, eps)
+  np.testing.assert_allclose(thetas[0].kernel, q.mu[0].kernel + jax.nn.softplus(q.rho[0].kernel)
+                             * eps[0].kernel, rtol=1e-6)
+
+
+# ---------------------------------------------------------------------------------------------
+# Information gain
+
+
+def _tiny_posterior():
+  # r(x) = c relu(a x + b1) + b2 with a = 1, c = b1 = b2 = 0 and sigma = 1/2 on every parameter.
+  mu = (Dense(kernel=jnp.array([[1.0]]), bias=jnp.array([0.0])),
+        Dense(kernel=jnp.array([[0.0]]), bias=jnp.array([0.0])))
+  rho = jax.tree.map(lambda m: jnp.full_like(m, inverse_softplus(0.5)), mu)
+  return MeanField(mu=mu, rho=rho)
+
+
+def test_info_gain_known_answer_on_a_tiny_posterior():
+  q = _tiny_posterior()
+  eps = jax.tree.map(lambda m: jnp.zeros((1,) + m.shape), q.mu)  # S = 1, theta = mu
+  pair = jnp.array([[[[1.0]], [[0.0]]]])  # [N=1, 2, T=1, D=1]: sigma^1 = (1), sigma^2 = (0)
+  # d = c relu(a) - c relu(0) = 0, so with psi = -inf p = (1/2, 1/2, 0) and the scores are
+  # c_mu = (1/2, -1/2, 0). The only nonzero gradient of d is dd/dc = relu(1) - relu(0) = 1 (the
+  # others carry a factor c = 0; b2 cancels), and eps = 0 zeroes every rho-gradient.
+  # second_order, lambda = 1: KL_left = 1/2 sigma_c^2 (1/2)^2 = 1/2 * 1/4 * 1/4 = 1/32, the same
+  # for right, 0 for tie; IG = 1/2 * 1/32 + 1/2 * 1/32 = 1/32.
+  terms = info_gain_terms_from_noise(q, eps, pair, -jnp.inf, step_size=1.0)
+  np.testing.assert_allclose(terms.probs[0], [0.5, 0.5, 0.0], atol=1e-7)
+  np.testing.assert_allclose(terms.kls[0], [1 / 32, 1 / 32, 0.0], rtol=1e-6, atol=1e-9)
+  # exact, lambda = 1: delta mu_c = 1/2, KL = (1/2)^2 / (2 sigma_c^2) = 1/4 / (1/2) = 1/2.
+  terms = info_gain_terms_from_noise(q, eps, pair, -jnp.inf, step_size=1.0, estimator="exact")
+  np.testing.assert_allclose(terms.kls[0], [0.5, 0.5, 0.0], rtol=1e-6, atol=1e-9)
+  # exact with lambda = sigma^2 = 1/4 is the Newton step when only mu moves: 1/32 again.
+  terms = info_gain_terms_from_noise(q, eps, pair, -jnp.inf, step_size=0.25, estimator="exact")
+  np.testing.assert_allclose(terms.kls[0], [1 / 32, 1 / 32, 0.0], rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.parametrize("estimator,step_size", [("second_order", 1.0), ("exact", 0.05)])
+def test_fast_info_gain_equals_per_pair_reference(estimator, step_size):
+  fast = jax.jit(info_gain, static_argnames=IG_STATIC)
+  ref = jax.jit(info_gain_reference, static_argnames=IG_STATIC[:3])
+  cache_sizes = []
+  for seed in range(2):
+    k_q, k_p, k_s = jax.random.split(jax.random.PRNGKey(seed), 3)
+    q, pairs, psi = _posterior(k_q), _pairs(k_p, 6), jnp.float32(math.log(0.5))
+    # chunk_size 4 over 6 pairs: one scanned chunk and a remainder.
+    ig = fast(q, pairs, k_s, psi, num_samples=4, step_size=step_size, estimator=estimator,
+              chunk_size=4)
+    expected = [ref(q, pairs[i], k_s, psi, num_samples=4, step_size=step_size,
+                    estimator=estimator) for i in range(6)]
+    assert _rel_err(ig, expected) < 1e-5
+    assert np.min(np.asarray(ig)) > 0.0
+    cache_sizes.append((fast._cache_size(), ref._cache_size()))
+  assert cache_sizes[1] == cache_sizes[0]  # new data and keys, no recompilation
+
+
+@pytest.mark.parametrize("estimator,step_size", [("second_order", 1.0), ("exact", 0.05)])
+def test_info_gain_nonnegative_and_zero_for_identical_segments(estimator, step_size):
+  k_q, k_p, k_s = jax.random.split(jax.random.PRNGKey(0), 3)
+  q, pairs = _posterior(k_q), _pairs(k_p, 8)
+  pairs = pairs.at[4:, 1].set(pairs[4:, 0])  # the last four pairs compare a segment with itself
+  terms = info_gain_terms(q, pairs, k_s, jnp.float32(0.0), num_samples=4, step_size=step_size,
+                          estimator=estimator, chunk_size=8)
+  ig = jnp.sum(terms.probs * terms.kls, -1)
+  np.testing.assert_allclose(jnp.sum(terms.probs, -1), 1.0, rtol=1e-6)
+  assert np.all(np.asarray(terms.kls) >= 0.0)
+  assert np.all(np.asarray(ig[:4]) > 1e-3)
+  # d = 0 under every theta, so grad d = 0 (up to float32 rounding of the two equal sums).
+  assert np.all(np.asarray(ig[4:]) < 1e-9 * np.asarray(ig[:4]).min())
+  assert np.all(np.asarray(bald(q, pairs[4:], k_s, jnp.float32(0.0), num_samples=4)) < 1e-6)
+
+
+def test_info_gain_laws():
+  k_q, k_p = jax.random.split(jax.random.PRNGKey(0))
+  q, pairs, psi = _posterior(k_q), _pairs(k_p, 5), jnp.float32(-10.0)
+  score = jax.jit(lambda k, chunk: info_gain(q, pairs, k, psi, num_samples=4, step_size=1.0,
+                                             chunk_size=chunk), static_argnums=1)
+  keys = jax.random.split(jax.random.PRNGKey(1), 3)
+  # Same key, same output; chunking (two chunks of 2 and a remainder, or one of 5) changes
+  # nothing.
+  np.testing.assert_array_equal(score(keys[0], 5), score(keys[0], 5))
+  np.testing.assert_allclose(score(keys[0], 2), score(keys[0], 5), rtol=1e-6)
+  # vmap over keys = one call per key.
+  batched = jax.vmap(lambda k: score(k, 5))(keys)
+  for i in range(3):
+    np.testing.assert_allclose(batched[i], score(keys[i], 5), rtol=1e-6)
+  assert not np.allclose(batched[0], batched[1])  # the samples do depend on the key
+  # Shapes at the scale of the benchmark, without running it.
+  shape = jax.eval_shape(
+      lambda p: info_gain(q, p, keys[0], psi, num_samples=8, step_size=1.0, chunk_size=1024),
+      jax.ShapeDtypeStruct((100_000, 2, 50, 3), jnp.float32))
+  assert shape.shape == (100_000,) and shape.dtype == jnp.float32
+
+
+def test_info_gain_memory_is_bounded_by_the_chunk():
+  q = _posterior(jax.random.PRNGKey(0))
+  n, s = 4096, 4
+  num_phi = 2 * sum(leaf.size for leaf in jax.tree.leaves(q.mu))
+  pairs = jax.ShapeDtypeStruct((n, 2, 4, 3), jnp.float32)
+
+  def temp_bytes(chunk):
+    fn = jax.jit(lambda p, k: info_gain(q, p, k, -10.0, num_samples=s, step_size=1.0,
+                                        chunk_size=chunk))
+    return fn.lower(pairs, jax.random.PRNGKey(0)).compile().memory_analysis().temp_size_in_bytes
+
+  # Chunks of 64 pairs stay below one [N, |phi|] float32 array; all N at once would not.
+  assert temp_bytes(64) < n * num_phi * 4
+  assert temp_bytes(n) > n * num_phi * 4
+
+
+def test_second_order_info_gain_matches_bald_for_a_narrow_posterior():
+  # To first order in the posterior variance v of d, BALD = 1/2 v F(d) with F the Fisher
+  # information of the label, and the second-order KL with lambda = 1 is
+  # sum_mu p_mu 1/2 c_mu^2 v = 1/2 v F: the one-step KL approximates the mutual information.
+  k_q, k_p, k_s = jax.random.split(jax.random.PRNGKey(0), 3)
+  q = _posterior(k_q, std=0.003)
+  q = q._replace(rho=jax.tree.map(lambda r: jnp.full_like(r, inverse_softplus(0.003)), q.rho))
+  pairs = _pairs(k_p, 6)
+  for psi in (-10.0, 0.0):
+    ig = info_gain(q, pairs, k_s, psi, num_samples=1024, step_size=1.0)
+    mi = bald(q, pairs, k_s, psi, num_samples=1024)
+    np.testing.assert_allclose(ig / mi, 1.0, atol=0.1)
+
+
+# ---------------------------------------------------------------------------------------------
+# BALD and baselines
+
+
+def test_mutual_information_known_answers():
+  certain = jnp.log(jnp.eye(3))  # sample s is sure of outcome s
+  # Two samples sure of different outcomes: H[(1/2, 1/2, 0)] - 0 = log 2.
+  np.testing.assert_allclose(mutual_information(certain[:2]), math.log(2), rtol=1e-6)
+  # Three: H[(1/3, 1/3, 1/3)] = log 3, the maximum.
+  np.testing.assert_allclose(mutual_information(certain), math.log(3), rtol=1e-6)
+  # Samples that agree carry no information about theta.
+  same = jnp.log(jnp.array([[0.2, 0.3, 0.5]] * 4))
+  np.testing.assert_allclose(mutual_information(same), 0.0, atol=1e-6)
+
+
+def test_bald_is_between_zero_and_log3():
+  k_q, k_p, k_s = jax.random.split(jax.random.PRNGKey(0), 3)
+  q = _posterior(k_q, std=1.0)  # wide: samples disagree, BALD far from 0
+  pairs = _pairs(k_p, 64)
+  fn = jax.jit(bald, static_argnames=("num_samples", "chunk_size"))
+  for psi in (-10.0, 0.0, 2.0):
+    mi = np.asarray(fn(q, pairs, k_s, jnp.float32(psi), num_samples=8, chunk_size=16))
+    assert np.all(mi >= -1e-6) and np.all(mi <= math.log(3) + 1e-6)
+    assert mi.max() > 0.2
+  assert fn._cache_size() == 1
+
+
+def test_ensemble_disagreement_known_answer():
+  # r_k(x) = w_k relu(x): with sigma^1 = (1), sigma^2 = (0), d_k = w_k. w = (0, log 3) gives
+  # P = (1/2, 3/4), mean 5/8, variance ((1/8)^2 + (1/8)^2) / 2 = 1/64.
+  members = (Dense(kernel=jnp.ones((2, 1, 1)), bias=jnp.zeros((2, 1))),
+             Dense(kernel=jnp.array([0.0, math.log(3)]).reshape(2, 1, 1), bias=jnp.zeros((2, 1))))
+  pair = jnp.array([[[[1.0]], [[0.0]]]])
+  np.testing.assert_allclose(ensemble_disagreement(members, pair), [1 / 64], rtol=1e-5)
+  # Identical members never disagree.
+  same = jax.tree.map(lambda x: jnp.stack([x[1], x[1]]), members)
+  np.testing.assert_allclose(ensemble_disagreement(same, pair), [0.0], atol=1e-12)
+
+
+def test_random_scores():
+  a = random_scores(jax.random.PRNGKey(0), 1000)
+  np.testing.assert_array_equal(a, random_scores(jax.random.PRNGKey(0), 1000))
+  assert 0.0 <= float(a.min()) and float(a.max()) < 1.0
+  assert abs(float(a.mean()) - 0.5) < 0.05
+  assert not np.allclose(a, random_scores(jax.random.PRNGKey(1), 1000))
+
+
+# ---------------------------------------------------------------------------------------------
+# Candidates and selection
+
+
+def test_unrank_pairs_matches_triu_order():
+  i, j = np.triu_indices(7, 1)
+  np.testing.assert_array_equal(unrank_pairs(jnp.arange(21), 7), np.stack([i, j], -1))
+  # At the largest m, ranks near the top of int32: rank k = offset(i) + (j - i - 1).
+  m = 46340
+  total = m * (m - 1) // 2
+  ranks = np.concatenate([[0, 1, m - 2, m - 1, total - 2, total - 1],
+                          np.random.default_rng(0).integers(0, total, 2000)])
+  ij = np.asarray(unrank_pairs(jnp.asarray(ranks, jnp.int32), m), np.int64)
+  assert np.all(ij[:, 0] < ij[:, 1]) and np.all(ij[:, 1] < m)
+  np.testing.assert_array_equal(ij[:, 0] * (2 * m - ij[:, 0] - 1) // 2 + ij[:, 1] - ij[:, 0] - 1,
+                                ranks)
+
+
+def test_pair_indices():
+  np.testing.assert_array_equal(pair_indices(None, 4), [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3],
+                                                        [2, 3]])
+  sub = np.asarray(jax.jit(pair_indices, static_argnums=(1, 2))(jax.random.PRNGKey(0), 30, 200))
+  assert sub.shape == (200, 2) and np.all(sub[:, 0] < sub[:, 1]) and sub.max() < 30
+  assert len({tuple(p) for p in sub}) == 200  # distinct pairs
+  with pytest.raises(ValueError, match="num_pairs"):
+    pair_indices(jax.random.PRNGKey(0), 4, 7)
+
+
+def test_select_top_known_answer():
+  pairs = jnp.array([[0, 1], [1, 0], [2, 2], [1, 2], [0, 2]])
+  scores = jnp.array([0.5, 0.9, 5.0, 0.7, jnp.nan])
+  # (2, 2) is a self-pair and the NaN is never chosen; (0, 1) and (1, 0) are one pair, which
+  # competes with its best score 0.9. Left: 0.9 (index 1), 0.7 (index 3); the third is padding.
+  index, valid = jax.jit(select_top, static_argnums=2)(scores, pairs, 3)
+  np.testing.assert_array_equal(index[:2], [1, 3])
+  np.testing.assert_array_equal(valid, [True, True, False])
+
+
+def _rollout(t, b, done):
+  steps = jnp.arange(t, dtype=jnp.float32)[:, None] * jnp.ones((1, b))
+  envs = jnp.arange(b, dtype=jnp.float32)[None, :] * jnp.ones((t, 1))
+  obs = jnp.stack([steps, envs], -1)  # obs = (step, env)
+  z = jnp.zeros((t, b))
+  return Transition(obs=obs, action=-obs[..., :1], raw_action=-obs[..., :1], log_prob=z,
+                    dist_params=z[..., None], true_reward=10 * steps + envs, done=done,
+                    truncation=z, next_obs=obs, episode_return=z, metrics={})
+
+
+def test_cut_segments_stay_inside_episodes():
+  # T_roll = 6, B = 2, T = 3; env 0's episode ends at step 2. A window at t is inside one
+  # episode if steps t..t+1 did not end it: env 0 starts {0, 3} (1 and 2 contain step 2),
+  # env 1 starts {0, 1, 2, 3}: six windows.
+  done = jnp.zeros((6, 2)).at[2, 0].set(1.0)
+  data = _rollout(6, 2, done)
+  seg = jax.jit(cut_segments, static_argnums=(2, 3))(data, jax.random.PRNGKey(0), 6, 3)
+  starts = {(int(t), int(e)) for t, e in zip(seg.time, seg.env)}
+  assert starts == {(0, 0), (3, 0), (0, 1), (1, 1), (2, 1), (3, 1)}
+  steps = np.asarray(seg.time)[:, None] + np.arange(3)
+  np.testing.assert_array_equal(seg.features[..., 0], steps)                # obs: step
+  np.testing.assert_array_equal(seg.features[..., 1], np.asarray(seg.env)[:, None] * np.ones(3))
+  np.testing.assert_array_equal(seg.features[..., 2], -steps)               # action
+  np.testing.assert_array_equal(seg.true_reward, 10 * steps + np.asarray(seg.env)[:, None])
+  # A seventh segment must cross the boundary; the shape stays static.
+  assert cut_segments(data, jax.random.PRNGKey(0), 7, 3).features.shape == (7, 3, 3)
+  with pytest.raises(ValueError, match="num_segments"):
+    cut_segments(data, jax.random.PRNGKey(0), 9, 3)
+  with pytest.raises(ValueError, match="segment_length"):
+    cut_segments(data, jax.random.PRNGKey(0), 2, 7)
+
+
+# ---------------------------------------------------------------------------------------------
+# Config and selector
+
+
+def test_query_config_validation():
+  for kwargs, field in [({"scheme": "vime"}, "scheme"), ({"estimator": "taylor"}, "estimator"),
+                        ({"step_size": 0.0}, "step_size"), ({"num_candidates": 1},
+                                                            "num_candidates"),
+                        ({"num_candidates": 4, "num_pairs": 7}, "num_pairs"),
+                        ({"num_candidates": 4, "top_t": 7}, "top_t"),
+                        ({"log_tie_min": 6.0}, "log_tie_min")]:
+    with pytest.raises(ValueError, match=f"^{field}="):
+      QueryConfig(**kwargs)
+  assert QueryConfig(num_candidates=10).pairs_per_round == 45
+  assert QueryConfig(num_candidates=10, num_pairs=20).pairs_per_round == 20
+
+
+@pytest.mark.parametrize("scheme,model", [("infogain", "bnn"), ("bald", "bnn"),
+                                          ("random", "mlp"), ("ensemble", "ensemble")])
+def test_query_selector_round(scheme, model):
+  cfg = QueryConfig(scheme=scheme, num_samples=2, chunk_size=8, segment_length=4,
+                    num_candidates=6, num_pairs=12, top_t=3)
+  reward_cfg = RewardConfig(model=model, hidden=(8,), ensemble_size=3)
+  selector = make_query_selector(cfg, reward_cfg)
+  params = make_reward_model(reward_cfg, 3).init(jax.random.PRNGKey(0)).params
+  k_roll, k_prop, k_fit, k_sel = jax.random.split(jax.random.PRNGKey(1), 4)
+  data = _rollout(10, 3, jnp.zeros((10, 3)))
+  data = data._replace(obs=data.obs + jax.random.normal(k_roll, data.obs.shape))
+  candidates = jax.jit(selector.propose)(data, k_prop)
+  seg = candidates.segments.features
+  buf = _buffer(seg[:2], seg[2:4], [LEFT, TIE])
+  label_model = jax.jit(selector.fit_label_model)(params, buf, k_fit)
+  query = jax.jit(selector.select)(params, label_model, candidates, k_sel)
+  assert bool(query.valid.all())
+  assert len({tuple(sorted(p)) for p in np.asarray(query.pairs)}) == 3
+  assert np.all(np.diff(np.asarray(query.score)) <= 0)
+  np.testing.assert_array_equal(query.pairs, candidates.pairs[query.index])
+  np.testing.assert_array_equal(query.seg1, seg[query.pairs[:, 0]])
+  np.testing.assert_array_equal(query.true_reward2,
+                                candidates.segments.true_reward[query.pairs[:, 1]])
+  if model == "bnn":
+    assert -10.0 < float(label_model.log_tie) < 5.0  # one tie in two labels
+
+
+def test_query_selector_rejects_a_mismatched_model():
+  with pytest.raises(ValueError, match="^model='mlp'"):
+    make_query_selector(QueryConfig(scheme="infogain"), RewardConfig(model="mlp"))
+  with pytest.raises(ValueError, match="^model='bnn'"):
+    make_query_selector(QueryConfig(scheme="ensemble"), RewardConfig(model="bnn"))
+
+
+# ---------------------------------------------------------------------------------------------
+# point_nav: information gain points at the part of the box the labels never covered
+
+
+def _point_nav_pairs(key, n, side, t=8):
+  """n pairs of t-step random walks in point_nav, both walks of a pair from one random start in
+  the left (side = -1) or right (side = +1) half of the box; features (obs, action) and true
+  returns [n, 2]."""
+  env = PointNav()
+  k_x, k_y, k_a, k_r = jax.random.split(key, 4)
+  start = jnp.stack([side * jax.random.uniform(k_x, (n,), minval=0.2, maxval=3.0),
+                     jax.random.uniform(k_y, (n,), minval=-3.0, maxval=3.0)], -1)
+  start = jnp.concatenate([start, start])  # [2n, 2]
+  actions = jax.random.uniform(k_a, (t, 2 * n, 2), minval=-1.0, maxval=1.0)
+  state = jax.vmap(env.reset)(jax.random.split(k_r, 2 * n))
+  state = state.replace(pipeline_state=start, obs=start)
+
+  def step(s, a):
+    ns = jax.vmap(env.step)(s, a)
+    return ns, (s.obs, ns.reward)
+
+  _, (obs, reward) = jax.lax.scan(step, state, actions)
+  feats = jnp.concatenate([obs, actions], -1).transpose(1, 0, 2)  # [2n, t, 4]
+  returns = reward.sum(0)
+  return jnp.stack([feats[:n], feats[n:]], 1), jnp.stack([returns[:n], returns[n:]], 1)
+
+
+def test_point_nav_unlabelled_half_ranks_higher():
+  k_train, k_left, k_right, k_init, k_fit, k_score = jax.random.split(jax.random.PRNGKey(0), 6)
+  # 512 labels, all from walks in the left half (x < 0), labelled by the true return.
+  train, returns = _point_nav_pairs(k_train, 512, -1.0)
+  mu = jnp.where((returns[:, 0] > returns[:, 1])[:, None], jnp.array(LEFT), jnp.array(RIGHT))
+  buf = add(init_buffer(512, 8, 4), train[:, 0], train[:, 1], mu, jnp.ones(512, bool))
+  # The posterior starts at the prior, so parameters the labels do not inform keep its width.
+  cfg = RewardConfig(hidden=(32, 32), prior_std=0.5, init_std=0.5, learning_rate=3e-2,
+                     num_samples=4)
+  model = make_reward_model(cfg, 4)
+  state, _ = jax.jit(model.fit, static_argnames="num_steps")(model.init(k_init), buf, k_fit,
+                                                             num_steps=300)
+  q = state.params
+  label_model = fit_label_model(q, buf, k_fit, num_samples=8, log_tie_min=-10.0,
+                                log_tie_max=5.0, num_steps=10)
+  assert float(label_model.log_tie) == -10.0  # no ties in the labels
+  left, _ = _point_nav_pairs(k_left, 64, -1.0)
+  right, _ = _point_nav_pairs(k_right, 64, 1.0)
+  candidates = jnp.concatenate([left, right])  # pairs 64.. lie in the unlabelled half
+  psi = label_model.log_tie
+  ig = np.asarray(info_gain(q, candidates, k_score, psi, num_samples=8, step_size=1.0))
+  assert ig[64:].mean() > 1.5 * ig[:64].mean()
+  assert np.median(ig[64:]) > np.median(ig[:64])
+  assert (np.argsort(-ig)[:16] >= 64).mean() >= 0.75
+  mi = np.asarray(bald(q, candidates, k_score, psi, num_samples=8))
+  assert mi[64:].mean() > mi[:64].mean()
+  # The plain gradient step weighs parameters by precision 1/sigma^2, not sigma^2; it still
+  # prefers the unlabelled half, less sharply.
+  exact = np.asarray(info_gain(q, candidates, k_score, psi, num_samples=8, step_size=1e-2,
+                               estimator="exact"))
+  assert exact[64:].mean() > exact[:64].mean()
