@@ -11,17 +11,27 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from infomax.config import NetworkConfig, PPOConfig, RLConfig, TRPOConfig
+from infomax.config import (LoopConfig, NetworkConfig, PPOConfig, QueryConfig, RewardConfig,
+                            RLConfig, TRPOConfig)
+
+# The reward handed to the policy is the posterior mean: with one posterior sample per update
+# (the seed's theta ~ q) the policy sees a different random reward each update and, on
+# point_nav, did not move from the start in 120 cycles (2026-12-12, tests/test_loop.py setup);
+# the mean reached the goal region. ``--policy-reward sample`` restores the seed's choice.
+_REWARD = RewardConfig(policy_reward="mean")
 
 
 @dataclasses.dataclass(frozen=True)
 class Preset:
-  """Environment overrides plus RL and optimiser settings for one task."""
+  """Environment overrides plus RL, optimiser and preference-loop settings for one task."""
 
   env_overrides: dict[str, Any]
   rl: RLConfig
   ppo: PPOConfig
   trpo: TRPOConfig
+  loop: LoopConfig = LoopConfig()
+  reward: RewardConfig = _REWARD
+  query: QueryConfig = QueryConfig()
 
   def algo_config(self, algo: str) -> PPOConfig | TRPOConfig:
     return self.ppo if algo == "ppo" else self.trpo
@@ -42,6 +52,8 @@ _PRESETS = {
         ppo=PPOConfig(learning_rate=1e-3, entropy_cost=1e-2, discounting=0.9,
                       reward_scaling=0.1, num_minibatches=4, network=_POINT_NET),
         trpo=TRPOConfig(max_kl=0.02, discounting=0.9, reward_scaling=0.1, network=_POINT_NET),
+        loop=LoopConfig(num_cycles=120, label_budget=200, label_every=4),
+        query=QueryConfig(segment_length=25, num_candidates=64),
     ),
     "pendulum": Preset(
         env_overrides={"episode_length": 1000, "action_repeat": 1},
@@ -49,6 +61,8 @@ _PRESETS = {
         ppo=PPOConfig(learning_rate=3e-4, entropy_cost=1e-2, discounting=0.97,
                       reward_scaling=10.0, num_minibatches=32, num_updates_per_batch=4),
         trpo=TRPOConfig(max_kl=0.01, discounting=0.97, reward_scaling=10.0),
+        loop=LoopConfig(num_cycles=100, label_budget=400, label_every=5),
+        query=QueryConfig(segment_length=20, num_candidates=64),
     ),
     "reacher": Preset(
         env_overrides={"episode_length": 1000, "action_repeat": 4},
@@ -56,6 +70,8 @@ _PRESETS = {
         ppo=PPOConfig(learning_rate=3e-4, entropy_cost=1e-3, discounting=0.95,
                       reward_scaling=5.0, num_minibatches=32, num_updates_per_batch=8),
         trpo=TRPOConfig(max_kl=0.01, discounting=0.95, reward_scaling=5.0),
+        loop=LoopConfig(num_cycles=100, label_budget=400, label_every=5),
+        query=QueryConfig(segment_length=25, num_candidates=64),
     ),
     "hopper": Preset(
         env_overrides={"episode_length": 1000, "action_repeat": 1},
@@ -63,6 +79,8 @@ _PRESETS = {
         ppo=PPOConfig(learning_rate=3e-4, entropy_cost=1e-3, discounting=0.97,
                       reward_scaling=1.0, num_minibatches=32, num_updates_per_batch=4),
         trpo=TRPOConfig(max_kl=0.01, discounting=0.97, reward_scaling=1.0),
+        loop=LoopConfig(num_cycles=200, label_budget=700, label_every=5),
+        query=QueryConfig(segment_length=20, num_candidates=64),
     ),
 }
 

@@ -31,11 +31,13 @@ class RLState(NamedTuple):
 
 class Trainer(NamedTuple):
   """``init(key) -> RLState``; ``step(state, key) -> (state, metrics)``; ``run(state, keys[K])``
-  scans ``step`` over K keys and returns stacked metrics [K]."""
+  scans ``step`` over K keys and returns stacked metrics [K]; ``run_seeds(states[S],
+  keys[S, K])`` is ``vmap(run)`` (the same interface as ``loop.Cycle``)."""
 
   init: Callable[[PRNGKey], RLState]
   step: Callable[[RLState, PRNGKey], tuple[RLState, dict]]
   run: Callable[[RLState, jax.Array], tuple[RLState, dict]]
+  run_seeds: Callable[[RLState, jax.Array], tuple[RLState, dict]]
   optimizer: PolicyOptimizer
 
 
@@ -74,7 +76,7 @@ def make_trainer(env: Env, cfg: RLConfig, algo_cfg: PPOConfig | TRPOConfig | Non
   def run(state: RLState, keys: jax.Array):
     return jax.lax.scan(step, state, keys)
 
-  return Trainer(init=init, step=step, run=run, optimizer=optimizer)
+  return Trainer(init=init, step=step, run=run, run_seeds=jax.vmap(run), optimizer=optimizer)
 
 
 def evaluate(env: Env, policy: Callable[[jax.Array, PRNGKey], jax.Array], key: PRNGKey,

@@ -1,9 +1,17 @@
 """Command-line entry point: ``python -m infomax.run --env NAME``.
 
-For now this trains a policy on the environment's true reward (the ceiling the preference loop is
-measured against) with a progress bar, a summary table and, with ``--out``, the config, metrics
-(JSONL, appended after every chunk so nothing is lost on a crash) and a learning-curve plot.
-This module is the only place in infomax that does I/O.
+By default this runs the preference-learning loop (the seed's Algorithm 1) with a synthetic
+teacher: information-gain queries, a Bayesian reward model, PPO on the learned reward.
+``--true-reward`` trains on the environment's own reward instead (the ceiling). Both run as
+jitted chunks of cycles, vmapped over ``--seeds``, with a progress bar between chunks.
+
+With ``--out DIR`` the run writes ``config.json``, ``metrics.jsonl`` (appended after every chunk),
+orbax checkpoints of the full state (every ``--checkpoint-every`` chunks, atomically),
+``summary.json`` and PNG plots. ``--resume DIR`` continues a run from its newest checkpoint with
+the configuration it was started with; a killed and resumed run ends bit-identical to an
+uninterrupted one (on the same machine). SIGTERM saves a checkpoint after the current chunk, then
+exits. A NaN or Inf in the parameters or losses stops the run with a message and leaves the last
+good checkpoint as it was. This module is the only place in infomax that does I/O.
 """
 
 from __future__ import annotations
@@ -13,10 +21,18 @@ import dataclasses
 import json
 import math
 import os
+import signal
 import sys
 import time
 
 from infomax.envs.registry import BACKENDS, ENV_NAMES
+
+QUERY_SCHEMES = ("infogain", "bald", "random", "ensemble")
+TEACHERS = ("oracle", "boltzmann", "mistake", "myopic", "skip", "equal")
+_SAVED_ARGS = ("env", "algo", "true_reward", "query", "teacher", "labels", "label_every",
+               "schedule", "policy_reward", "segment_length", "candidates", "cycles", "steps", "num_envs", "unroll_length",
+               "episode_length", "backend", "seed", "seeds", "chunk", "eval_envs",
+               "checkpoint_every")
 
 
 class _OneLineParser(argparse.ArgumentParser):
@@ -39,63 +55,160 @@ def _positive_int(text: str) -> int:
 def build_parser() -> argparse.ArgumentParser:
   p = _OneLineParser(
       prog="python -m infomax.run",
-      description="Train an agent with infomax. Without preference options this trains on the "
-                  "environment's true reward.")
-  p.add_argument("--env", default="point_nav", choices=ENV_NAMES,
-                 help="environment (default: %(default)s)")
-  p.add_argument("--algo", default="ppo", choices=("ppo", "trpo"),
-                 help="policy optimiser (default: %(default)s)")
-  p.add_argument("--iterations", type=_positive_int, default=None,
-                 help="rollout + update iterations (default: the env preset's)")
-  p.add_argument("--num-envs", type=_positive_int, default=None,
-                 help="parallel environments (default: the env preset's)")
-  p.add_argument("--unroll-length", type=_positive_int, default=None,
-                 help="steps per environment per rollout (default: the env preset's)")
-  p.add_argument("--episode-length", type=_positive_int, default=None,
-                 help="episode time limit in env steps (default: the env preset's)")
-  p.add_argument("--backend", default="mjx", choices=BACKENDS,
-                 help="Brax physics backend of the MuJoCo tasks (default: %(default)s)")
-  p.add_argument("--seed", type=int, default=0, help="PRNG seed (default: %(default)s)")
-  p.add_argument("--chunk", type=_positive_int, default=None,
-                 help="iterations per compiled chunk between progress reports "
-                      "(default: about 20 reports per run)")
-  p.add_argument("--eval-envs", type=_positive_int, default=64,
-                 help="environments in the final evaluation (default: %(default)s)")
-  p.add_argument("--out", default=None,
-                 help="folder for config.json, metrics.jsonl, summary.json and plots")
-  p.add_argument("--no-progress", action="store_true", help="no progress bar")
+      description="Train an agent from synthetic pairwise preferences (the seed's Algorithm 1), "
+                  "or with --true-reward on the environment's own reward.")
+  a = p.add_argument
+  a("--env", default="point_nav", choices=ENV_NAMES, help="environment (default: %(default)s)")
+  a("--algo", default="ppo", choices=("ppo", "trpo"), help="policy optimiser (default: %(default)s)")
+  a("--true-reward", action="store_true",
+    help="optimise the environment's true reward (the ceiling) instead of learned preferences")
+  a("--query", default="infogain", choices=QUERY_SCHEMES,
+    help="query scheme: infogain (expected one-step KL), bald (mutual information), random, "
+         "ensemble (disagreement of an MLP ensemble) (default: %(default)s)")
+  a("--teacher", default="oracle", choices=TEACHERS,
+    help="synthetic teacher, B-Pref's named ones (default: %(default)s)")
+  a("--labels", type=_positive_int, default=None,
+    help="label budget: queries sent to the teacher in the run (default: the env preset's)")
+  a("--label-every", type=_positive_int, default=None,
+    help="a labelling round every N cycles (default: the env preset's)")
+  a("--schedule", default=None, choices=("constant", "anneal"),
+    help="labels per round: constant, or anneal as Christiano et al. (default: the preset's)")
+  a("--policy-reward", default=None, choices=("mean", "sample"),
+    help="reward handed to the policy: posterior mean, or one posterior sample per update "
+         "(default: the preset's)")
+  a("--segment-length", type=_positive_int, default=None,
+    help="steps per query segment, at most --unroll-length (default: the env preset's)")
+  a("--candidates", type=_positive_int, default=None,
+    help="segments cut from each labelling round's rollout; all their pairs are scored "
+         "(default: the env preset's)")
+  a("--cycles", type=_positive_int, default=None,
+    help="cycles (rollout + policy update) to run (default: the env preset's)")
+  a("--steps", type=_positive_int, default=None,
+    help="env steps to run instead of --cycles (rounded up to whole cycles)")
+  a("--num-envs", type=_positive_int, default=None, help="parallel environments (default: preset)")
+  a("--unroll-length", type=_positive_int, default=None,
+    help="steps per environment per rollout (default: preset)")
+  a("--episode-length", type=_positive_int, default=None,
+    help="episode time limit in env steps (default: preset)")
+  a("--backend", default="mjx", choices=BACKENDS,
+    help="Brax physics backend of the MuJoCo tasks (default: %(default)s)")
+  a("--seed", type=int, default=0, help="first PRNG seed (default: %(default)s)")
+  a("--seeds", type=_positive_int, default=1,
+    help="independent seeds seed, seed+1, ... vmapped in one program (default: %(default)s)")
+  a("--chunk", type=_positive_int, default=None,
+    help="cycles per compiled chunk between progress reports (default: about 20 per run)")
+  a("--eval-envs", type=_positive_int, default=64,
+    help="environments in the final evaluation (default: %(default)s)")
+  a("--out", default=None, help="folder for config, metrics, checkpoints, summary and plots")
+  a("--checkpoint-every", type=_positive_int, default=1,
+    help="save a checkpoint every N chunks when --out is set (default: %(default)s)")
+  a("--resume", default=None, metavar="DIR",
+    help="continue the run in DIR from its newest checkpoint, with its saved configuration")
+  a("--no-progress", action="store_true", help="no progress bar")
   return p
 
 
-def _configs(args):
-  from infomax.presets import preset
-
-  pre = preset(args.env)
-  rl = dataclasses.replace(
-      pre.rl, algo=args.algo,
-      num_iterations=args.iterations or pre.rl.num_iterations,
-      num_envs=args.num_envs or pre.rl.num_envs,
-      unroll_length=args.unroll_length or pre.rl.unroll_length)
-  env_overrides = dict(pre.env_overrides)
-  if args.episode_length:
-    env_overrides["episode_length"] = args.episode_length
-  if args.env != "point_nav":
-    env_overrides["backend"] = args.backend
-  return env_overrides, rl, pre.algo_config(args.algo)
+def _fail(message: str) -> int:
+  print(f"python -m infomax.run: error: {message}", file=sys.stderr)
+  return 2
 
 
-def _plot(path, rows, title):
+class _Setup:
+  """Everything built from the arguments: env, configs and the program (Cycle or Trainer)."""
+
+  def __init__(self, args):
+    from infomax.labelers import teacher_preset
+    from infomax.loop import labels_per_round, make_cycle
+    from infomax.presets import preset
+    from infomax.envs import make_env
+    from infomax.rl import make_optimizer, make_trainer
+
+    pre = preset(args.env)
+    env_overrides = dict(pre.env_overrides)
+    if args.episode_length:
+      env_overrides["episode_length"] = args.episode_length
+    if args.env != "point_nav":
+      env_overrides["backend"] = args.backend
+    self.env = make_env(args.env, **env_overrides)
+    rl = dataclasses.replace(pre.rl, algo=args.algo, num_envs=args.num_envs or pre.rl.num_envs,
+                             unroll_length=args.unroll_length or pre.rl.unroll_length)
+    steps_per_cycle = rl.env_steps_per_iteration * self.env.action_repeat
+    cycles = args.cycles or pre.loop.num_cycles
+    if args.steps:
+      cycles = -(-args.steps // steps_per_cycle)
+    self.rl = dataclasses.replace(rl, num_iterations=cycles)
+    self.algo_cfg = pre.algo_config(args.algo)
+    self.steps_per_cycle = steps_per_cycle
+    self.env_overrides = env_overrides
+    self.loop = self.reward = self.query = self.teacher = None
+    if args.true_reward:
+      self.program = make_trainer(self.env, self.rl, self.algo_cfg)
+      self.optimizer = self.program.optimizer
+      return
+    self.loop = dataclasses.replace(
+        pre.loop, num_cycles=cycles, label_budget=args.labels or pre.loop.label_budget,
+        label_every=args.label_every or pre.loop.label_every,
+        schedule=args.schedule or pre.loop.schedule)
+    model = "ensemble" if args.query == "ensemble" else pre.reward.model
+    self.reward = dataclasses.replace(pre.reward, model=model,
+                                      policy_reward=args.policy_reward or pre.reward.policy_reward)
+    top_t = int(labels_per_round(self.loop).max())
+    self.query = dataclasses.replace(
+        pre.query, scheme=args.query, top_t=top_t,
+        segment_length=args.segment_length or pre.query.segment_length,
+        num_candidates=args.candidates or pre.query.num_candidates)
+    self.teacher = teacher_preset(args.teacher)
+    self.optimizer = make_optimizer(self.env, self.rl, self.algo_cfg)
+    self.program = make_cycle(self.env, self.rl, self.optimizer, self.loop, self.reward,
+                              self.query, self.teacher)
+
+  def record(self, args) -> dict:
+    import jax
+
+    out = {"args": {k: getattr(args, k) for k in _SAVED_ARGS}, "env_overrides": self.env_overrides,
+           "rl": dataclasses.asdict(self.rl), "algo_config": dataclasses.asdict(self.algo_cfg),
+           "device": str(jax.devices()[0]), "jax": jax.__version__}
+    for name in ("loop", "reward", "query", "teacher"):
+      cfg = getattr(self, name)
+      if cfg is not None:
+        out[name] = dataclasses.asdict(cfg)
+    return out
+
+
+def _finite(tree) -> bool:
+  import jax
+  import numpy as np
+
+  leaves = [np.asarray(x) for x in jax.tree.leaves(tree)]
+  return all(np.isfinite(x).all() for x in leaves if np.issubdtype(x.dtype, np.floating))
+
+
+def _jsonable(v):
+  return None if isinstance(v, float) and not math.isfinite(v) else v
+
+
+def _plot_returns(path, rows, xkey, xlabel, title):
   import matplotlib
 
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
+  import numpy as np
 
-  pts = [(r["env_steps"], r["episode_return"]) for r in rows
-         if r.get("episode_return") is not None and math.isfinite(r["episode_return"])]
+  by_x: dict[float, list[float]] = {}
+  for r in rows:
+    if r.get("episode_return") is not None and math.isfinite(r["episode_return"]):
+      by_x.setdefault(r[xkey], []).append(r["episode_return"])
   fig, ax = plt.subplots(figsize=(6, 4))
-  if pts:
-    ax.plot(*zip(*pts), marker="o", ms=3)
-  ax.set_xlabel("env steps")
+  if by_x:
+    xs = sorted(by_x)
+    mean = np.array([np.mean(by_x[x]) for x in xs])
+    lo = np.array([np.min(by_x[x]) for x in xs])
+    hi = np.array([np.max(by_x[x]) for x in xs])
+    ax.plot(xs, mean, marker="o", ms=2, label="mean over seeds")
+    if any(len(v) > 1 for v in by_x.values()):
+      ax.fill_between(xs, lo, hi, alpha=0.25, label="min-max over seeds")
+      ax.legend()
+  ax.set_xlabel(xlabel)
   ax.set_ylabel("true episode return (training episodes)")
   ax.set_title(title)
   ax.grid(alpha=0.3)
@@ -104,96 +217,203 @@ def _plot(path, rows, title):
   plt.close(fig)
 
 
+def _plot_landscape(path, setup, reward_params, goal, key):
+  """The seed's Figure 3: mean and std of the normalised learned reward over posterior samples."""
+  import jax
+  import jax.numpy as jnp
+  import matplotlib
+
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+
+  half = setup.env.unwrapped.box_size / 2
+  g = jnp.linspace(-half, half, 61)
+  xy = jnp.stack(jnp.meshgrid(g, g, indexing="xy"), -1).reshape(-1, 2)
+  x = jnp.concatenate([xy, jnp.zeros((xy.shape[0], setup.env.action_size))], -1)
+  model = setup.program.reward_model
+  r = model.predict(reward_params, x, key, 32 if setup.reward.model == "bnn" else None)
+  r = (r - r.mean(-1, keepdims=True)) / (r.std(-1, keepdims=True) + 1e-8)  # per sample
+  mean, std = r.mean(0).reshape(61, 61), r.std(0).reshape(61, 61)
+  fig, axes = plt.subplots(1, 2, figsize=(9, 4))
+  for ax, img, name in ((axes[0], mean, "mean"), (axes[1], std, "std")):
+    im = ax.imshow(img, origin="lower", extent=(-half, half, -half, half), cmap="viridis")
+    ax.plot(*goal, marker="*", color="red", ms=12)
+    ax.set_title(f"learned reward {name} (normalised)")
+    fig.colorbar(im, ax=ax, fraction=0.046)
+  fig.tight_layout()
+  fig.savefig(path, dpi=120)
+  plt.close(fig)
+
+
 def main(argv=None) -> int:
-  args = build_parser().parse_args(argv)
+  parser = build_parser()
+  args = parser.parse_args(argv)
+  out_dir = args.out
+  if args.resume:
+    cfg_path = os.path.join(args.resume, "config.json")
+    if not os.path.isfile(cfg_path):
+      return _fail(f"--resume {args.resume!r}: no config.json there (expected a folder written "
+                   f"by --out)")
+    with open(cfg_path) as f:
+      saved = json.load(f)["args"]
+    no_progress = args.no_progress
+    args = argparse.Namespace(**{**vars(args), **saved})
+    args.no_progress = no_progress
+    out_dir = args.resume
+
   try:
-    env_overrides, rl, algo_cfg = _configs(args)
+    setup = _Setup(args)
   except ValueError as e:
-    print(f"python -m infomax.run: error: {e}", file=sys.stderr)
-    return 2
+    return _fail(str(e))
 
   import jax
+  import jax.numpy as jnp
   import numpy as np
   from tqdm import tqdm
 
-  from infomax.envs import make_env
-  from infomax.rl import evaluate, make_trainer
+  from infomax import checkpoint
+  from infomax.rl import evaluate
 
-  try:
-    env = make_env(args.env, **env_overrides)
-    trainer = make_trainer(env, rl, algo_cfg)
-  except ValueError as e:
-    print(f"python -m infomax.run: error: {e}", file=sys.stderr)
-    return 2
+  program, rl = setup.program, setup.rl
+  total = rl.num_iterations
+  chunk = args.chunk or max(1, total // 20)
+  keys = jnp.stack([jax.random.PRNGKey(args.seed + i) for i in range(args.seeds)])
+  k_init, k_train, k_eval = (jnp.stack(k) for k in zip(*[jax.random.split(k, 3) for k in keys]))
+  vinit = jax.jit(jax.vmap(program.init))
+  vrun = jax.jit(program.run_seeds)
+  cycle_keys = jax.jit(lambda k, start, n: jax.vmap(
+      lambda kk: jax.vmap(lambda c: jax.random.fold_in(kk, c))(start + jnp.arange(n)))(k),
+      static_argnums=2)
 
-  chunk = args.chunk or max(1, rl.num_iterations // 20)
-  steps_per_iter = rl.env_steps_per_iteration * env.action_repeat
-  record = {"env": args.env, "env_overrides": env_overrides, "seed": args.seed,
-            "rl": dataclasses.asdict(rl), "algo": dataclasses.asdict(algo_cfg),
-            "device": str(jax.devices()[0]), "jax": jax.__version__}
-  metrics_file = None
-  if args.out:
-    os.makedirs(args.out, exist_ok=True)
-    with open(os.path.join(args.out, "config.json"), "w") as f:
-      json.dump(record, f, indent=1, default=str)
-    metrics_file = open(os.path.join(args.out, "metrics.jsonl"), "w")
+  done = 0
+  ckpt_dir = os.path.join(out_dir, "checkpoints") if out_dir else None
+  if args.resume:
+    abstract = jax.eval_shape(vinit, k_init)
+    try:
+      done, state = checkpoint.restore(ckpt_dir, abstract)
+    except FileNotFoundError as e:
+      return _fail(f"--resume: {e}")
+  else:
+    state = vinit(k_init)
+  if out_dir:
+    os.makedirs(out_dir, exist_ok=True)
+    if not args.resume:
+      with open(os.path.join(out_dir, "config.json"), "w") as f:
+        json.dump(setup.record(args), f, indent=1, default=str)
+  metrics_path = os.path.join(out_dir, "metrics.jsonl") if out_dir else None
+  rows = []
+  if metrics_path and args.resume and os.path.exists(metrics_path):
+    # Keep only the cycles the checkpoint covers: later ones are recomputed identically.
+    with open(metrics_path) as f:
+      rows = [r for r in map(json.loads, f) if r["cycle"] <= done]
+    with open(metrics_path, "w") as f:
+      f.writelines(json.dumps(r) + "\n" for r in rows)
+  metrics_file = open(metrics_path, "a") if metrics_path else None
 
-  k_init, k_train, k_eval = jax.random.split(jax.random.PRNGKey(args.seed), 3)
-  run = jax.jit(trainer.run)
+  stop = {"signal": None}
+  previous = signal.signal(signal.SIGTERM, lambda signum, frame: stop.update(signal=signum))
+  mode = "true reward" if args.true_reward else f"{args.query}/{args.teacher}"
+  bar = tqdm(total=total, initial=done, unit="cycle", disable=args.no_progress,
+             dynamic_ncols=True, desc=f"{args.env} {mode}")
   t_start = time.perf_counter()
-  state = jax.jit(trainer.init)(k_init)
-  rows, done = [], 0
-  bar = tqdm(total=rl.num_iterations, unit="it", disable=args.no_progress, dynamic_ncols=True,
-             desc=f"{args.env}/{args.algo}")
-  t_compiled = None
-  while done < rl.num_iterations:
-    n = min(chunk, rl.num_iterations - done)
-    keys = jax.random.split(jax.random.fold_in(k_train, done), n)
-    state, m = run(state, keys)
-    m = jax.tree.map(np.asarray, m)
-    if t_compiled is None:
-      t_compiled = time.perf_counter()
-    for i in range(n):
-      row = {"iteration": done + i + 1, "env_steps": (done + i + 1) * steps_per_iter}
-      row.update({k: float(v[i]) for k, v in m.items()})
-      rows.append(row)
+  chunks_since_save = 0
+  try:
+    while done < total:
+      n = min(chunk, total - done)
+      new_state, m = vrun(state, cycle_keys(k_train, done, n))
+      m = jax.tree.map(np.asarray, m)
+      bad = [k for k in ("value_loss", "policy_loss") if k in m and not np.isfinite(m[k]).all()]
+      if bad or not _finite((new_state.policy.params, getattr(new_state, "reward", None))):
+        bar.close()
+        what = ", ".join(bad) if bad else "parameters"
+        where = f"; the last good checkpoint (cycle {checkpoint.latest_step(ckpt_dir)}) is kept " \
+                f"in {ckpt_dir}" if ckpt_dir else ""
+        print(f"python -m infomax.run: error: non-finite {what} in cycles {done + 1}-{done + n}"
+              f"{where}", file=sys.stderr)
+        return 1
+      state = new_state
+      for i in range(n):
+        for s in range(args.seeds):
+          row = {"cycle": done + i + 1, "seed": args.seed + s,
+                 "env_steps": (done + i + 1) * setup.steps_per_cycle}
+          row.update({k: _jsonable(float(v[s, i])) for k, v in m.items()})
+          rows.append(row)
+          if metrics_file:
+            metrics_file.write(json.dumps(row) + "\n")
       if metrics_file:
-        metrics_file.write(json.dumps({k: (None if isinstance(v, float) and not math.isfinite(v)
-                                           else v) for k, v in row.items()}) + "\n")
+        metrics_file.flush()
+      done += n
+      chunks_since_save += 1
+      if ckpt_dir and (chunks_since_save >= args.checkpoint_every or done == total
+                       or stop["signal"]):
+        checkpoint.save(ckpt_dir, done, state)
+        chunks_since_save = 0
+      recent = [r for r in rows[-n * args.seeds:] if r.get("episode_return") is not None]
+      post = {"steps": f"{done * setup.steps_per_cycle:.3g}"}
+      if recent:
+        post["ret"] = f"{np.mean([r['episode_return'] for r in recent]):.1f}"
+      if not args.true_reward:
+        last = rows[-1]
+        post["labels"] = int(last["queries"])
+        accs = [r["heldout_accuracy"] for r in rows if r.get("heldout_accuracy") is not None]
+        if accs:
+          post["acc"] = f"{accs[-1]:.2f}"
+      bar.set_postfix(post)
+      bar.update(n)
+      if stop["signal"]:
+        bar.close()
+        saved = f"saved cycle {done} to {ckpt_dir}; resume with --resume {out_dir}" if ckpt_dir \
+            else "no --out, nothing saved"
+        print(f"python -m infomax.run: received SIGTERM: {saved}", file=sys.stderr)
+        return 143
+  finally:
+    signal.signal(signal.SIGTERM, previous)
     if metrics_file:
-      metrics_file.flush()
-    done += n
-    returns = [r["episode_return"] for r in rows[-n:] if math.isfinite(r["episode_return"])]
-    bar.set_postfix(env_steps=f"{done * steps_per_iter:.3g}",
-                    ret=f"{np.mean(returns):.1f}" if returns else "n/a")
-    bar.update(n)
+      metrics_file.close()
   bar.close()
-  train_s = time.perf_counter() - t_start
-  if metrics_file:
-    metrics_file.close()
+  wall = time.perf_counter() - t_start
 
-  opt = trainer.optimizer
-  ev = jax.jit(lambda s, k: evaluate(env, lambda o, kk: opt.mode(s.policy, o), k, args.eval_envs))(
-      state, k_eval)
-  summary = {"env": args.env, "algo": args.algo, "iterations": rl.num_iterations,
-             "env_steps": rl.num_iterations * steps_per_iter, "wall_s": round(train_s, 1),
-             "eval_return_mean": float(np.mean(ev["episode_return"])),
-             "eval_return_std": float(np.std(ev["episode_return"]))}
-  summary.update({f"eval_{k}_mean": float(np.mean(v)) for k, v in ev.items()
-                  if k.startswith("final_")})
-  first = [r["episode_return"] for r in rows[: max(1, len(rows) // 10)]
-           if math.isfinite(r["episode_return"])]
-  if first:
-    summary["train_return_first_10pct"] = float(np.mean(first))
+  opt = setup.optimizer
+  ev = jax.jit(jax.vmap(lambda s, k: evaluate(setup.env, lambda o, kk: opt.mode(s.policy, o), k,
+                                              args.eval_envs)))(state, k_eval)
+  ev = jax.tree.map(np.asarray, ev)
+  summary = {"env": args.env, "mode": mode, "algo": args.algo, "seeds": args.seeds,
+             "cycles": total, "env_steps": total * setup.steps_per_cycle,
+             "wall_s": round(wall, 1),
+             "eval_return_mean": float(ev["episode_return"].mean()),
+             "eval_return_per_seed": [round(float(x), 3) for x in ev["episode_return"].mean(1)]}
+  summary.update({f"eval_{k}_mean": float(v.mean()) for k, v in ev.items() if k.startswith("final_")})
+  if not args.true_reward:
+    last = {s: [r for r in rows if r["seed"] == args.seed + s] for s in range(args.seeds)}
+    summary["queries"] = int(np.asarray(state.queries).mean())
+    summary["labels_kept"] = int(np.asarray(state.labels.count).mean())
+    summary["skipped"] = int(np.asarray(state.skipped).mean())
+    accs = [r["heldout_accuracy"] for s in last for r in last[s][-setup.loop.label_every * 3:]
+            if r.get("heldout_accuracy") is not None]
+    corrs = [r["return_correlation"] for s in last for r in last[s][-setup.loop.label_every * 3:]
+             if r.get("return_correlation") is not None]
+    if accs:
+      summary["heldout_accuracy_last_rounds"] = float(np.mean(accs))
+    if corrs:
+      summary["return_correlation_last_rounds"] = float(np.mean(corrs))
   print()
   width = max(len(k) for k in summary)
   for k, v in summary.items():
     print(f"  {k:<{width}}  {v:.4g}" if isinstance(v, float) else f"  {k:<{width}}  {v}")
-  if args.out:
-    with open(os.path.join(args.out, "summary.json"), "w") as f:
+  if out_dir:
+    with open(os.path.join(out_dir, "summary.json"), "w") as f:
       json.dump(summary, f, indent=1)
-    _plot(os.path.join(args.out, "return.png"), rows, f"{args.env} / {args.algo} (true reward)")
-    print(f"  wrote {args.out}/config.json, metrics.jsonl, summary.json, return.png")
+    if args.true_reward:
+      _plot_returns(os.path.join(out_dir, "return.png"), rows, "env_steps", "env steps",
+                    f"{args.env}: true reward")
+    else:
+      _plot_returns(os.path.join(out_dir, "return.png"), rows, "queries", "labels used",
+                    f"{args.env}: {mode}")
+      if args.env == "point_nav":
+        first = jax.tree.map(lambda x: x[0], state.reward.params)
+        _plot_landscape(os.path.join(out_dir, "reward_landscape.png"), setup, first,
+                        setup.env.unwrapped.goal, k_eval[0])
+    print(f"  wrote {out_dir}")
   return 0
 
 

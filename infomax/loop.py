@@ -1,0 +1,238 @@
+"""The preference-learning cycle (the seed's Algorithm 1) as one pure, compiled function.
+
+``make_cycle(...) -> Cycle(init, step, run)``. One ``step(state, key)``:
+
+1. roll out the policy in the batched environments (``rollout.collect``);
+2. update the policy (PPO or TRPO) on the learned reward r_hat (``reward.policy_reward``: one
+   posterior sample per update, or the posterior mean, normalised by running statistics);
+3. on a labelling cycle (every ``label_every`` cycles, a ``lax.cond``): cut m candidate segments
+   from this rollout, score their pairs with the query scheme, take the top t, have the synthetic
+   teacher answer, append the answered pairs to the fixed-capacity label buffer, train the reward
+   model for ``reward_fit_steps`` Adam steps and refit the tie model psi.
+
+Nothing leaves the device inside a step; ``run(state, keys[K])`` scans K steps, and the host
+reports progress between such chunks. Each round asks exactly ``labels_per_round(cfg)[r]``
+queries (the mask of a static top-t), so a run asks exactly ``label_budget``; "can't tell"
+answers are counted and dropped. Before the new labels are learned, the current model's accuracy
+on them is measured (held-out by construction), with the Pearson correlation between predicted
+and true returns of the round's candidate segments.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from brax.envs.base import State
+
+from infomax.config import LoopConfig, QueryConfig, RewardConfig, RLConfig
+from infomax.envs.registry import Env
+from infomax.labelers.synthetic import TeacherConfig, label
+from infomax.policy.networks import PolicyOptimizer, PolicyState
+from infomax.query.label_model import LabelModel
+from infomax.query.selector import QuerySelector, make_query_selector
+from infomax.reward.buffer import LabelBuffer, add, init_buffer
+from infomax.reward.model import RewardModel, make_reward_model
+from infomax.reward.policy_reward import PolicyReward, RewardNormalizer, make_policy_reward
+from infomax.reward.preference import ANSWER_CANT_TELL, answer_to_label, preference_probability
+from infomax.reward.train import RewardState
+from infomax.rollout import collect, episode_stats
+from infomax.types import PRNGKey
+
+NAN = float("nan")
+
+
+class CycleState(NamedTuple):
+  """The full state of a run (a pytree: checkpointed as is).
+
+  Attributes:
+    policy: policy optimiser state (networks, optimiser, observation normaliser).
+    reward: reward model training state.
+    reward_norm: running moments of the policy reward.
+    label_model: the tie model psi.
+    labels: the label buffer D.
+    env: batched environment state.
+    cycle: cycles done, int32 scalar.
+    queries: queries sent to the teacher so far, int32 scalar.
+    skipped: "can't tell" answers so far (sent, not kept), int32 scalar.
+  """
+
+  policy: PolicyState
+  reward: RewardState
+  reward_norm: RewardNormalizer
+  label_model: LabelModel
+  labels: LabelBuffer
+  env: State
+  cycle: jax.Array
+  queries: jax.Array
+  skipped: jax.Array
+
+
+class Cycle(NamedTuple):
+  """The cycle as pure functions.
+
+  Attributes:
+    init: ``init(key) -> CycleState``.
+    step: ``step(state, key) -> (state, metrics)``, one cycle.
+    run: ``run(state, keys[K]) -> (state, metrics[K])``, a ``lax.scan`` of ``step``.
+    run_seeds: ``run_seeds(states[S], keys[S, K]) -> (states, metrics[S, K])``: S seeds at once
+      (vmapped), in step with one another. Prefer it to ``vmap(run)``: under ``vmap`` the
+      labelling ``lax.cond`` would see a batched predicate and run both branches every cycle;
+      here the cycle counter stays unbatched.
+  """
+
+  init: Callable[[PRNGKey], CycleState]
+  step: Callable[[CycleState, PRNGKey], tuple[CycleState, dict]]
+  run: Callable[[CycleState, jax.Array], tuple[CycleState, dict]]
+  run_seeds: Callable[[CycleState, jax.Array], tuple[CycleState, dict]]
+  optimizer: PolicyOptimizer
+  reward_model: RewardModel
+  selector: QuerySelector
+  labels_per_round: np.ndarray
+
+
+def labels_per_round(cfg: LoopConfig) -> np.ndarray:
+  """Queries per labelling round, [rounds] int, summing exactly to ``cfg.label_budget``.
+
+  constant: as even as integers allow; anneal: proportional to c / (c + r), c = anneal_scale *
+  rounds. Shares are rounded by largest remainder, so the sum is exact.
+  """
+  rounds = cfg.num_rounds
+  r = np.arange(rounds, dtype=np.float64)
+  if cfg.schedule == "constant":
+    w = np.ones(rounds)
+  else:
+    c = cfg.anneal_scale * rounds
+    w = c / (c + r)
+  share = cfg.label_budget * w / w.sum()
+  out = np.floor(share).astype(np.int64)
+  rest = cfg.label_budget - out.sum()
+  out[np.argsort(-(share - out), kind="stable")[:rest]] += 1
+  return out
+
+
+def _pearson(x: jax.Array, y: jax.Array) -> jax.Array:
+  xc, yc = x - x.mean(), y - y.mean()
+  return jnp.sum(xc * yc) / jnp.sqrt(jnp.sum(xc**2) * jnp.sum(yc**2) + 1e-12)
+
+
+def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopConfig,
+               reward_cfg: RewardConfig, query_cfg: QueryConfig,
+               teacher: TeacherConfig = TeacherConfig()) -> Cycle:
+  """Composes environment, policy optimiser, reward model, query scheme and teacher.
+
+  Args:
+    env: the batched environment.
+    rl: rollout sizes (``num_envs``, ``unroll_length``); ``num_iterations`` is unused here.
+    optimizer: PPO or TRPO built for ``env`` and ``rl.num_envs``.
+    loop: the cycle schedule and label budget.
+    reward_cfg: the reward model.
+    query_cfg: the query scheme; ``top_t`` must be at least the largest round's share.
+    teacher: the synthetic teacher.
+
+  Raises:
+    ValueError: on inconsistent settings (the message names the value and what is allowed).
+  """
+  per_round = labels_per_round(loop)
+  if per_round.max() > query_cfg.top_t:
+    raise ValueError(
+        f"top_t={query_cfg.top_t} is too small for the schedule: a round asks up to "
+        f"{per_round.max()} labels (label_budget={loop.label_budget} over {loop.num_rounds} "
+        f"rounds); allowed: top_t >= {per_round.max()}")
+  if query_cfg.segment_length > rl.unroll_length:
+    raise ValueError(f"segment_length={query_cfg.segment_length} is invalid; allowed: at most "
+                     f"unroll_length={rl.unroll_length}")
+  windows = (rl.unroll_length - query_cfg.segment_length + 1) * rl.num_envs
+  if query_cfg.num_candidates > windows:
+    raise ValueError(f"num_candidates={query_cfg.num_candidates} is invalid; allowed: at most "
+                     f"{windows} segments of {query_cfg.segment_length} steps per rollout")
+  feature_size = env.observation_size + env.action_size
+  reward_model = make_reward_model(reward_cfg, feature_size)
+  policy_reward: PolicyReward = make_policy_reward(reward_model, reward_cfg)
+  selector = make_query_selector(query_cfg, reward_cfg)
+  schedule = jnp.asarray(per_round, jnp.int32)
+  top_t = query_cfg.top_t
+
+  def init(key: PRNGKey) -> CycleState:
+    k_policy, k_reward, k_env = jax.random.split(key, 3)
+    return CycleState(
+        policy=optimizer.init(k_policy),
+        reward=reward_model.init(k_reward),
+        reward_norm=policy_reward.init(),
+        label_model=selector.init_label_model(),
+        labels=init_buffer(max(loop.label_budget, top_t), query_cfg.segment_length, feature_size),
+        env=env.reset(jax.random.split(k_env, rl.num_envs)),
+        cycle=jnp.zeros((), jnp.int32), queries=jnp.zeros((), jnp.int32),
+        skipped=jnp.zeros((), jnp.int32))
+
+  def label_round(state: CycleState, data, key: PRNGKey, cycle: jax.Array):
+    k_propose, k_select, k_teach, k_fit, k_tie, k_eval = jax.random.split(key, 6)
+    n = schedule[cycle // loop.label_every]
+    candidates = selector.propose(data, k_propose)
+    query = selector.select(state.reward.params, state.label_model, candidates, k_select)
+    asked = query.valid & (jnp.arange(top_t) < n)
+    answers = label(teacher, jnp.stack([query.true_reward1, query.true_reward2], 1), k_teach)
+    mu, answered = answer_to_label(answers.answer)
+    keep = asked & answered
+    # Held-out diagnostics, before the model sees these labels.
+    pred = reward_model.predict(state.reward.params, jnp.stack([query.seg1, query.seg2]), k_eval)
+    p_left = preference_probability(pred[:, 0].sum(-1), pred[:, 1].sum(-1)).mean(0)   # [t]
+    decided = keep & (mu[:, 0] != mu[:, 1])
+    correct = jnp.where(mu[:, 0] > mu[:, 1], p_left > 0.5, p_left < 0.5)
+    accuracy = jnp.sum(correct & decided) / jnp.maximum(jnp.sum(decided), 1)
+    seg_pred = reward_model.mean(state.reward.params, candidates.segments.features).sum(-1)
+    corr = _pearson(seg_pred, candidates.segments.true_reward.sum(-1))
+    labels = add(state.labels, query.seg1, query.seg2, mu, keep)
+    reward, fit_metrics = reward_model.fit(state.reward, labels, k_fit, loop.reward_fit_steps)
+    label_model = selector.fit_label_model(reward.params, labels, k_tie)
+    state = state._replace(
+        reward=reward, labels=labels, label_model=label_model,
+        queries=state.queries + jnp.sum(asked, dtype=jnp.int32),
+        skipped=state.skipped + jnp.sum(asked & (answers.answer == ANSWER_CANT_TELL),
+                                        dtype=jnp.int32))
+    metrics = {"heldout_accuracy": jnp.where(jnp.sum(decided) > 0, accuracy, NAN),
+               "return_correlation": corr, "reward_loss": fit_metrics["loss"][-1],
+               "top_score": query.score[0], "log_tie": label_model.log_tie}
+    return state, metrics
+
+  def no_round(state: CycleState, data, key: PRNGKey, cycle: jax.Array):
+    del data, key, cycle
+    nan = jnp.asarray(NAN, jnp.float32)
+    return state, {"heldout_accuracy": nan, "return_correlation": nan, "reward_loss": nan,
+                   "top_score": nan, "log_tie": state.label_model.log_tie}
+
+  def step_at(state: CycleState, key: PRNGKey, cycle: jax.Array):
+    k_roll, k_reward, k_update, k_label = jax.random.split(key, 4)
+    env_state, data = collect(env, lambda o, k: optimizer.act(state.policy, o, k), state.env,
+                              k_roll, rl.unroll_length)
+    reward, reward_norm = policy_reward.reward(state.reward.params, state.reward_norm, data.obs,
+                                               data.action, k_reward)
+    policy, policy_metrics = optimizer.update(state.policy, data, reward, k_update)
+    state = state._replace(policy=policy, reward_norm=reward_norm, env=env_state)
+    is_round = cycle % loop.label_every == 0
+    state, label_metrics = jax.lax.cond(is_round, label_round, no_round, state, data, k_label,
+                                         cycle)
+    state = state._replace(cycle=state.cycle + 1)
+    metrics = {**policy_metrics, **episode_stats(data), **label_metrics,
+               "queries": state.queries, "labels": state.labels.count, "skipped": state.skipped}
+    return state, metrics
+
+  def step(state: CycleState, key: PRNGKey):
+    return step_at(state, key, state.cycle)
+
+  def run(state: CycleState, keys: jax.Array):
+    return jax.lax.scan(step, state, keys)
+
+  def run_seeds(states: CycleState, keys: jax.Array):
+    def body(carry, k):
+      s, cycle = carry
+      s, metrics = jax.vmap(step_at, in_axes=(0, 0, None))(s, k, cycle)
+      return (s, cycle + 1), metrics
+
+    (states, _), metrics = jax.lax.scan(body, (states, states.cycle[0]), jnp.swapaxes(keys, 0, 1))
+    return states, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), metrics)
+
+  return Cycle(init=init, step=step, run=run, run_seeds=run_seeds, optimizer=optimizer,
+               reward_model=reward_model, selector=selector, labels_per_round=per_round)

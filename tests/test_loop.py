@@ -1,0 +1,102 @@
+"""The preference cycle: label schedule known answers, exact budget, seeds, CLI resume."""
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from infomax.config import LoopConfig, QueryConfig, RewardConfig
+from infomax.envs import make_env
+from infomax.loop import labels_per_round, make_cycle
+from infomax.presets import preset
+from infomax.rl import make_optimizer
+
+
+def test_labels_per_round_known_answers():
+  # 10 labels over ceil(9 / 3) = 3 rounds: 10/3 = 3.33 each -> floor 3, 3, 3 and the one left
+  # over goes to the largest remainder (a tie; the first round).
+  assert labels_per_round(LoopConfig(num_cycles=9, label_budget=10, label_every=3,
+                                     schedule="constant")).tolist() == [4, 3, 3]
+  # anneal, 4 rounds, c = 0.25 * 4 = 1: weights 1/1, 1/2, 1/3, 1/4 (sum 25/12), budget 25:
+  # shares 12, 6, 4, 3 exactly.
+  assert labels_per_round(LoopConfig(num_cycles=4, label_budget=25, label_every=1,
+                                     schedule="anneal")).tolist() == [12, 6, 4, 3]
+  out = labels_per_round(LoopConfig(num_cycles=37, label_budget=101, label_every=4))
+  assert out.sum() == 101 and len(out) == 10 and (np.diff(out) <= 0).all()
+
+
+def _small_cycle(num_cycles=6, budget=12, scheme="random", top_t=None):
+  pre = preset("point_nav")
+  env = make_env("point_nav", **pre.env_overrides)
+  rl = dataclasses.replace(pre.rl, num_envs=8, unroll_length=20)
+  opt = make_optimizer(env, rl, dataclasses.replace(pre.ppo, num_minibatches=2))
+  loop = LoopConfig(num_cycles=num_cycles, label_budget=budget, label_every=2,
+                    schedule="constant", reward_fit_steps=5)
+  top_t = top_t or int(labels_per_round(loop).max())
+  query = QueryConfig(scheme=scheme, segment_length=10, num_candidates=16, top_t=top_t,
+                      num_samples=2)
+  return make_cycle(env, rl, opt, loop, RewardConfig(batch_size=8, num_samples=2), query)
+
+
+def test_cycle_uses_exactly_its_budget_and_seeds_match():
+  cycle = _small_cycle()
+  keys = jax.random.split(jax.random.PRNGKey(0), 2)
+  cycle_keys = jax.vmap(lambda k: jax.random.split(k, 6))(jax.random.split(jax.random.PRNGKey(1), 2))
+  states = jax.jit(jax.vmap(cycle.init))(keys)
+  run_seeds = jax.jit(cycle.run_seeds)
+  final, metrics = run_seeds(states, cycle_keys)
+  # 12 labels over 3 rounds (cycles 0, 2, 4), 4 each; the oracle never says can't-tell.
+  np.testing.assert_array_equal(final.queries, [12, 12])
+  np.testing.assert_array_equal(metrics["queries"][0], [4, 4, 8, 8, 12, 12])
+  np.testing.assert_array_equal(final.labels.count, [12, 12])
+  # Labelling rounds report diagnostics, other cycles NaN.
+  acc = np.asarray(metrics["heldout_accuracy"][0])
+  assert np.isnan(acc[1::2]).all() and np.isfinite(np.asarray(metrics["reward_loss"][0, ::2])).all()
+  # Seed 1 run alone (not vmapped) matches its slot in the vmapped run.
+  alone, m_alone = jax.jit(cycle.run)(jax.tree.map(lambda x: x[1], states), cycle_keys[1])
+  for a, b in zip(jax.tree.leaves(alone.reward.params), jax.tree.leaves(final.reward.params)):
+    np.testing.assert_allclose(a, b[1], rtol=2e-4, atol=1e-5)
+  np.testing.assert_allclose(m_alone["episode_return"], metrics["episode_return"][1], rtol=1e-4)
+  assert run_seeds._cache_size() == 1
+
+
+def test_inconsistent_config_names_the_value():
+  with pytest.raises(ValueError, match="top_t"):
+    _small_cycle(budget=40, top_t=3)
+
+
+def _cli(out, *extra):
+  cmd = [sys.executable, "-m", "infomax.run", "--env", "point_nav", "--query", "random",
+         "--cycles", "8", "--labels", "16", "--label-every", "2", "--num-envs", "8",
+         "--unroll-length", "20", "--segment-length", "10", "--candidates", "16", "--chunk", "2", "--no-progress", "--out", str(out), *extra]
+  return cmd
+
+
+def test_cli_kill9_and_resume_is_bit_identical(tmp_path):
+  a, b = tmp_path / "a", tmp_path / "b"
+  subprocess.run(_cli(a), check=True, capture_output=True, timeout=600)
+  proc = subprocess.Popen(_cli(b), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+  ckpt = b / "checkpoints"
+  deadline = time.time() + 600
+  while time.time() < deadline and not (ckpt.exists() and any(p.name.isdigit() for p in ckpt.iterdir())):
+    time.sleep(0.2)
+  os.kill(proc.pid, signal.SIGKILL)
+  proc.wait()
+  done = sorted(int(p.name) for p in ckpt.iterdir() if p.name.isdigit())
+  assert done and done[-1] < 8, done  # killed mid-run
+  subprocess.run([sys.executable, "-m", "infomax.run", "--resume", str(b), "--no-progress"], check=True,
+                 capture_output=True, timeout=600)
+  ra = [json.loads(l) for l in open(a / "metrics.jsonl")]
+  rb = [json.loads(l) for l in open(b / "metrics.jsonl")]
+  assert [r["cycle"] for r in rb] == list(range(1, 9))
+  assert ra == rb
+  sa, sb = json.load(open(a / "summary.json")), json.load(open(b / "summary.json"))
+  assert sa["eval_return_per_seed"] == sb["eval_return_per_seed"]
