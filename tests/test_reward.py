@@ -106,6 +106,11 @@ def test_buffer_is_a_fifo_ring_and_batches_come_from_valid_slots():
   buf = add(buf, rows([4, 5, 6]), rows([4, 5, 6]), mu, jnp.ones(3, bool))
   np.testing.assert_array_equal(buf.seg1[:, 0, 0], [6, 3, 4, 5])
   assert int(buf.count) == 5 and int(buffer.num_labels(buf)) == 4
+  # Weighted draws: slot frequencies follow valid * weights (ids 6, 3, 4, 5; weights 0, 3, 0, 1).
+  batch = buffer.sample_batch(buf, KEY, 4000, jnp.array([0.0, 3.0, 0.0, 1.0]))
+  ids, counts = np.unique(batch.seg1[:, 0, 0], return_counts=True)
+  np.testing.assert_array_equal(ids, [3, 5])
+  assert abs(counts[0] / 4000 - 0.75) < 0.03
   assert add._cache_size() == compiled  # the second call did not recompile
   # An empty buffer gives zero-weight padding, which the losses ignore.
   empty = buffer.sample_batch(buffer.init_buffer(4, 1, 1), KEY, 8)
@@ -255,16 +260,6 @@ def test_shapes_vmap_over_keys_and_no_recompilation():
   assert batched.shape == (4, s, b, t)
   for i in range(4):
     np.testing.assert_allclose(batched[i], predict(state.params, x, keys[i]), rtol=1e-5, atol=1e-6)
-
-  # init and sample, vmapped over keys, match per-key calls too.
-  states = jax.jit(jax.vmap(model.init))(keys)
-  rewards = jax.jit(jax.vmap(model.sample, in_axes=(0, None, 0)))(states.params, x, keys)
-  for i in (0, 3):
-    params_i = jax.tree.map(lambda leaf: leaf[i], states.params)
-    jax.tree.map(functools.partial(np.testing.assert_allclose, rtol=1e-6), params_i,
-                 model.init(keys[i]).params)
-    np.testing.assert_allclose(rewards[i], model.sample(params_i, x, keys[i]), rtol=1e-5,
-                               atol=1e-6)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -127,9 +127,12 @@ def sample_batch(buffer: LabelBuffer, key: PRNGKey, batch_size: int,
   p = buffer.valid.astype(jnp.float32)
   if weights is not None:
     p = p * weights
-  total = jnp.sum(p)
-  logits = jnp.where(p > 0, jnp.log(jnp.where(p > 0, p, 1.0)), -jnp.inf)
-  idx = jax.random.categorical(key, logits, shape=(batch_size,))
-  weight = jnp.where(total > 0, buffer.valid[idx].astype(jnp.float32), 0.0)
+  # Inverse-CDF sampling: B uniforms and a search, not the B x N Gumbel draws of a categorical.
+  # Slots of zero weight own empty intervals of the cumulative sum and are never drawn.
+  cdf = jnp.cumsum(p)
+  total = cdf[-1]
+  u = jax.random.uniform(key, (batch_size,)) * total
+  idx = jnp.minimum(jnp.searchsorted(cdf, u, side="right"), p.shape[0] - 1)
+  weight = jnp.where(total > 0, (p[idx] > 0).astype(jnp.float32), 0.0)
   return PairBatch(seg1=buffer.seg1[idx], seg2=buffer.seg2[idx], mu=buffer.mu[idx],
                    weight=weight)

@@ -59,12 +59,17 @@ def _state(params, optimizer, bootstrap_keys) -> RewardState:
                      bootstrap_keys=bootstrap_keys, num_updates=jnp.zeros((), jnp.int32))
 
 
-def _draw_uniform(cfg: RewardConfig):
-  def draw_batch(state: RewardState, buffer: LabelBuffer, key: PRNGKey) -> PairBatch:
-    del state
+def _uniform(cfg: RewardConfig):
+  """(slot_weights, draw) of a model that samples the valid labels uniformly."""
+
+  def slot_weights(state: RewardState, buffer: LabelBuffer) -> None:
+    del state, buffer
+
+  def draw(weights: None, buffer: LabelBuffer, key: PRNGKey) -> PairBatch:
+    del weights
     return sample_batch(buffer, key, cfg.batch_size)
 
-  return draw_batch
+  return slot_weights, draw
 
 
 def _make_bnn(cfg: RewardConfig, input_size: int, optimizer):
@@ -84,7 +89,7 @@ def _make_bnn(cfg: RewardConfig, input_size: int, optimizer):
                          kl_weight=cfg.kl_weight, num_samples=cfg.num_samples,
                          local_reparam=cfg.local_reparam)
 
-  return init, predict, bnn.mean_reward, sample, loss, _draw_uniform(cfg), cfg.num_samples
+  return init, predict, bnn.mean_reward, sample, loss, _uniform(cfg), cfg.num_samples
 
 
 def _make_mlp(cfg: RewardConfig, input_size: int, optimizer):
@@ -104,7 +109,7 @@ def _make_mlp(cfg: RewardConfig, input_size: int, optimizer):
     del key, num_data
     return mlp.mle_loss(params, batch)
 
-  return init, predict, networks.apply_mlp, sample, loss, _draw_uniform(cfg), 1
+  return init, predict, networks.apply_mlp, sample, loss, _uniform(cfg), 1
 
 
 def _make_ensemble(cfg: RewardConfig, input_size: int, optimizer):
@@ -134,15 +139,16 @@ def _make_ensemble(cfg: RewardConfig, input_size: int, optimizer):
     del key, num_data
     return ensemble.ensemble_loss(params, batch)
 
-  def draw_batch(state, buffer, key):
+  def slot_weights(state, buffer):
     capacity = buffer.valid.shape[0]
     if cfg.bootstrap:
-      weights = ensemble.bootstrap_weights(state.bootstrap_keys, capacity)
-    else:
-      weights = jnp.ones((k_members, capacity))
+      return ensemble.bootstrap_weights(state.bootstrap_keys, capacity)
+    return jnp.ones((k_members, capacity))
+
+  def draw(weights, buffer, key):
     return ensemble.sample_member_batches(buffer, key, cfg.batch_size, weights)
 
-  return init, predict, mean, sample, loss, draw_batch, k_members
+  return init, predict, mean, sample, loss, (slot_weights, draw), k_members
 
 
 _BUILDERS = {"bnn": _make_bnn, "mlp": _make_mlp, "ensemble": _make_ensemble}
@@ -164,9 +170,13 @@ def make_reward_model(cfg: RewardConfig, input_size: int) -> RewardModel:
   if int(input_size) != input_size or input_size < 1:
     raise ValueError(f"input_size={input_size!r} is invalid; allowed: an integer >= 1")
   optimizer = optax.adam(cfg.learning_rate)
-  init, predict, mean, sample, loss, draw_batch, num_samples = _BUILDERS[cfg.model](
+  init, predict, mean, sample, loss, (slot_weights, draw), num_samples = _BUILDERS[cfg.model](
       cfg, int(input_size), optimizer)
   update = make_update(loss, optimizer)
+
+  def draw_batch(state: RewardState, buffer: LabelBuffer, key: PRNGKey) -> PairBatch:
+    return draw(slot_weights(state, buffer), buffer, key)
+
   return RewardModel(init=init, predict=predict, mean=mean, sample=sample, loss=loss,
-                     update=update, fit=make_fit(update, draw_batch), draw_batch=draw_batch,
-                     num_samples=num_samples)
+                     update=update, fit=make_fit(update, draw, slot_weights),
+                     draw_batch=draw_batch, num_samples=num_samples)

@@ -54,21 +54,26 @@ def make_update(loss_fn: LossFn, optimizer: optax.GradientTransformation):
   return update
 
 
-def make_fit(update, draw_batch: Callable[[RewardState, LabelBuffer, PRNGKey], PairBatch]):
+def make_fit(update, draw_batch: Callable[[Any, LabelBuffer, PRNGKey], PairBatch],
+             slot_weights: Callable[[RewardState, LabelBuffer], Any]):
   """``fit(state, buffer, key, num_steps) -> (state, metrics)``: ``num_steps`` minibatch steps.
 
-  Each step splits its key into ``k_batch`` (the minibatch, drawn by ``draw_batch`` from the
-  buffer's valid labels) and ``k_update`` (the loss's own randomness). |D| is the buffer's
-  ``num_labels``. ``num_steps`` is static (``jax.jit(fit, static_argnames="num_steps")``); the
-  metrics are stacked over steps, each leaf [num_steps].
+  ``slot_weights(state, buffer)`` gives the per-slot sampling weights (None for uniform; the
+  ensemble's bootstrap counts), computed once per fit, outside the scan, since the state's
+  bootstrap keys do not change during it. Each step splits its key into ``k_batch`` (the
+  minibatch, ``draw_batch(weights, buffer, k_batch)``, from the buffer's valid labels) and
+  ``k_update`` (the loss's own randomness). |D| is the buffer's ``num_labels``. ``num_steps`` is
+  static (``jax.jit(fit, static_argnames="num_steps")``); the metrics are stacked over steps,
+  each leaf [num_steps].
   """
 
   def fit(state: RewardState, buffer: LabelBuffer, key: PRNGKey, num_steps: int):
     num_data = num_labels(buffer)
+    weights = slot_weights(state, buffer)
 
     def step(state, k):
       k_batch, k_update = jax.random.split(k)
-      return update(state, draw_batch(state, buffer, k_batch), k_update, num_data)
+      return update(state, draw_batch(weights, buffer, k_batch), k_update, num_data)
 
     return jax.lax.scan(step, state, jax.random.split(key, num_steps))
 
