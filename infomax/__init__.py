@@ -16,20 +16,46 @@ Policy optimisation (``infomax.policy``)
   ``update(state, data[T, B], reward[T, B], key)``: the reward to optimise is an argument.
 
 True-reward RL (``infomax.rl``)
-  ``make_trainer(env, RLConfig, PPOConfig | TRPOConfig) -> Trainer(init, step, run)`` and
-  ``evaluate(env, policy, key, num_envs)``.
+  ``make_trainer(env, RLConfig, PPOConfig | TRPOConfig) -> Trainer(init, step, run, run_seeds)``,
+  ``make_optimizer(env, RLConfig, algo_config)`` and ``evaluate(env, policy, key, num_envs)``.
+
+Reward models (``infomax.reward``)
+  ``make_reward_model(RewardConfig, input_size) -> RewardModel``: the mean-field Gaussian BNN
+  q(theta; phi) = N(mu, softplus(rho)^2) trained on the ELBO, or the MLP / bootstrap-ensemble
+  baselines, with the Bradley-Terry likelihood P(s1 > s2) = sigmoid(R1 - R2).
+
+Query selection (``infomax.query``)
+  ``make_query_selector(QueryConfig, RewardConfig) -> QuerySelector``: expected information gain
+  sum_mu p(mu) KL(q(phi'_mu) || q(phi)), BALD, random, ensemble disagreement.
+
+Teachers (``infomax.labelers``)
+  ``label(TeacherConfig, true_rewards[t, 2, T], key)``: the seed's oracle and B-Pref's knobs.
+
+The cycle (``infomax.loop``)
+  ``make_cycle(env, RLConfig, optimizer, LoopConfig, RewardConfig, QueryConfig, TeacherConfig)
+  -> Cycle(init, step, run, run_seeds)``: rollout, policy update on r_hat, query, label, reward
+  fit, as one pure function.
 """
 
-from infomax.config import NetworkConfig, PPOConfig, RLConfig, TRPOConfig
+from infomax.config import (LoopConfig, NetworkConfig, PPOConfig, QueryConfig, RewardConfig,
+                            RLConfig, TRPOConfig)
 from infomax.envs import ENV_NAMES, Env, make_env
+from infomax.labelers import TeacherConfig, label, teacher_preset
+from infomax.loop import Cycle, CycleState, labels_per_round, make_cycle
 from infomax.policy import PolicyOptimizer, PolicyState, make_ppo, make_trpo
 from infomax.presets import Preset, preset
-from infomax.rl import RLState, Trainer, evaluate, make_trainer
+from infomax.query import QuerySelector, make_query_selector
+from infomax.reward import LabelBuffer, MeanField, RewardModel, make_reward_model
+from infomax.rl import RLState, Trainer, evaluate, make_optimizer, make_trainer
 from infomax.rollout import collect, episode_stats
 from infomax.types import Transition
 
 __all__ = [
-    "ENV_NAMES", "Env", "NetworkConfig", "PPOConfig", "PolicyOptimizer", "PolicyState", "Preset",
-    "RLConfig", "RLState", "TRPOConfig", "Trainer", "Transition", "collect", "episode_stats",
-    "evaluate", "make_env", "make_ppo", "make_trainer", "make_trpo", "preset",
+    "Cycle", "CycleState", "ENV_NAMES", "Env", "LabelBuffer", "LoopConfig", "MeanField",
+    "NetworkConfig", "PPOConfig", "PolicyOptimizer", "PolicyState", "Preset", "QueryConfig",
+    "QuerySelector", "RLConfig", "RLState", "RewardConfig", "RewardModel", "TRPOConfig",
+    "TeacherConfig", "Trainer", "Transition", "collect", "episode_stats", "evaluate", "label",
+    "labels_per_round", "make_cycle", "make_env", "make_optimizer", "make_ppo",
+    "make_query_selector", "make_reward_model", "make_trainer", "make_trpo", "preset",
+    "teacher_preset",
 ]
