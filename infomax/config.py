@@ -207,7 +207,8 @@ class RewardConfig:
   """bnn: sigma_p, the prior STANDARD DEVIATION of every weight and bias, p = N(0, sigma_p^2).
   The seed writes N(0, 0.2) without saying which; we read it as a standard deviation."""
   init_std: float = 0.01
-  """bnn: initial posterior standard deviation softplus(rho_0) of every weight and bias."""
+  """bnn: initial posterior standard deviation softplus(rho_0) of the hidden layers' weights and
+  biases; the output layer starts at a tenth of it, so that sampled returns start near 0."""
   num_samples: int = 4
   """bnn: posterior samples S per loss evaluation and, by default, per ``predict``."""
   kl_weight: float = 1.0

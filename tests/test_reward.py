@@ -36,7 +36,8 @@ def test_kl_to_prior_sums_over_every_parameter():
   # Every one of the n parameters has mu = 0, sigma = 0.1 against sigma_p = 0.2:
   # per parameter log(0.2 / 0.1) + 0.01 / 0.08 - 0.5 = 0.693147 + 0.125 - 0.5 = 0.318147.
   q = bnn.init_mean_field(KEY, 3, (4,), init_std=0.1)
-  q = q._replace(mu=jax.tree.map(jnp.zeros_like, q.mu))
+  q = bnn.MeanField(mu=jax.tree.map(jnp.zeros_like, q.mu),
+                    rho=jax.tree.map(lambda r: jnp.full_like(r, bnn.inverse_softplus(0.1)), q.rho))
   n = (3 * 4 + 4) + (4 * 1 + 1)
   np.testing.assert_allclose(bnn.kl_to_prior(q, 0.2), n * 0.318147, rtol=1e-5)
   np.testing.assert_allclose(bnn.kl_between(q, q), 0.0, atol=1e-6)
@@ -162,6 +163,25 @@ def test_closed_form_kl_matches_monte_carlo():
     stderr = float(jnp.std(ratio)) / math.sqrt(n)
     assert abs(float(jnp.mean(ratio)) - float(closed)) < 4 * stderr, (closed, ratio.mean(), stderr)
     assert float(closed) > 50 * stderr  # the comparison is not vacuous
+
+
+def test_initial_posterior_does_not_saturate_the_preference_probability():
+  # 256 random pairs of 50-step segments, 8 posterior samples each.
+  seg = _random_segments(jax.random.PRNGKey(5), 512, 50).reshape(2, 256, 50, 4)
+
+  @jax.jit
+  def saturated_fraction(q):
+    r = preference.segment_return(bnn.predict(q, seg, jax.random.PRNGKey(9), 8))
+    p = preference.preference_probability(r[:, 0], r[:, 1])
+    return jnp.mean((p < 0.05) | (p > 0.95))
+
+  cfg = RewardConfig()
+  q = bnn.init_mean_field(KEY, 4, cfg.hidden, cfg.init_std)
+  assert float(saturated_fraction(q)) < 0.02
+  # Every sigma at the prior std (VIME's initialisation, the seed's first attempt): nearly every
+  # pair saturates.
+  at_prior = jax.tree.map(lambda r: jnp.full_like(r, bnn.inverse_softplus(cfg.prior_std)), q.rho)
+  assert float(saturated_fraction(q._replace(rho=at_prior))) > 0.9
 
 
 def test_sampling_uses_separate_noise_per_leaf():

@@ -47,27 +47,38 @@ def posterior_std(q: MeanField) -> networks.Params:
   return jax.tree.map(jax.nn.softplus, q.rho)
 
 
+OUTPUT_STD_SCALE = 0.1
+"""The output layer's initial posterior std is ``OUTPUT_STD_SCALE * init_std``."""
+
+
 def init_mean_field(key: PRNGKey, input_size: int, hidden: tuple[int, ...],
                     init_std: float) -> MeanField:
-  """The initial posterior: mu from ``networks.init_mlp``, sigma = ``init_std`` everywhere.
+  """The initial posterior: mu from ``networks.init_mlp``; sigma = ``init_std`` for the hidden
+  layers and ``OUTPUT_STD_SCALE * init_std`` for the output layer.
 
-  The seed reports that a too large prior made predictions saturate and training diverge; the
-  cause is a posterior whose samples are far from its mean. Starting from a network whose output
-  is near 0 (``init_mlp``'s small output layer) with a small ``init_std`` keeps sampled returns
-  near 0 too, so P(sigma^1 > sigma^2) starts near 1/2; the KL term then widens sigma towards the
-  prior wherever the data do not need it narrow.
+  The seed reports that a too large prior made predictions saturate and training diverge: a
+  posterior started at (or near) the prior has samples whose segment returns differ by tens, so
+  P(sigma^1 > sigma^2) is 0 or 1 and the gradients vanish. Sampled returns must start near 0.
+  ``init_mlp``'s small output layer does that for the mean; for the samples, the output layer's
+  weight noise dominates (its std times ||h|| times T), hence its smaller initial std. With the
+  defaults no random pair of 50-step point_nav segments has P outside [0.05, 0.95] at
+  initialisation, against more than 90% with sigma = 0.2, the prior std
+  (``tests/test_reward.py``). The KL term then widens sigma towards the prior wherever the data
+  do not need it narrow, at about Adam's learning rate per step in rho.
 
   Args:
     key: PRNG key for the means.
     input_size: D = obs_dim + act_dim.
     hidden: hidden layer widths.
-    init_std: initial posterior standard deviation of every weight and bias, > 0.
+    init_std: initial posterior standard deviation of the hidden layers' weights and biases, > 0.
 
   Returns:
     A ``MeanField``.
   """
   mu = networks.init_mlp(key, input_size, hidden)
-  rho = jax.tree.map(lambda m: jnp.full_like(m, inverse_softplus(init_std)), mu)
+  stds = (init_std,) * len(hidden) + (OUTPUT_STD_SCALE * init_std,)
+  rho = tuple(jax.tree.map(lambda m, s=s: jnp.full_like(m, inverse_softplus(s)), layer)
+              for layer, s in zip(mu, stds))
   return MeanField(mu=mu, rho=rho)
 
 
