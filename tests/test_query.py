@@ -14,29 +14,32 @@ from infomax.envs.point_nav import PointNav
 from infomax.query import (bald, cut_segments, ensemble_disagreement, fit_label_model,
                            fit_log_tie, gradient_step_kl, info_gain, info_gain_reference,
                            info_gain_terms, info_gain_terms_from_noise, kl_hessian_diag,
-                           label_outcomes, make_query_selector, mutual_information,
+                           label_outcomes, make_query_selector,
                            outcome_log_probs, outcome_scores, pair_indices, perturb,
                            posterior_noise,
                            random_scores, return_differences, second_order_kl, select_top,
                            tie_log_likelihood, unrank_pairs)
+from infomax.query import mutual_information as MUTUAL_INFORMATION
 from infomax.reward import (LEFT, RIGHT, TIE, Dense, MeanField, add, bnn, init_buffer,
                             make_reward_model)
 from infomax.reward.bnn import inverse_softplus
 from infomax.types import Transition
 
-IG_STATIC = ("num_samples", "step_size", "estimator", "chunk_size")
+IG_STATIC = ("num_samples", "estimator", "chunk_size")
 
 
-@functools.partial(jax.jit, static_argnums=(1, 2, 3, 4))
-def _posterior(key, input_size=3, hidden=(8, 8), mean_scale=3.0, std=0.3):
+def _posterior(key, std=0.3, mean_scale=3.0, input_size=3, hidden=(8, 8)):
   """A random posterior: scaled-up initial means (returns far from 0) and scattered sigmas."""
+  return _random_posterior(key, jnp.float32(std), jnp.float32(mean_scale), input_size, hidden)
+
+
+@functools.partial(jax.jit, static_argnums=(3, 4))
+def _random_posterior(key, std, mean_scale, input_size, hidden):
   k_mu, k_rho = jax.random.split(key)
-  q = bnn.init_mean_field(k_mu, input_size, hidden, std)
-  leaves, treedef = jax.tree.flatten(q.rho)
-  keys = jax.random.split(k_rho, len(leaves))
-  rho = [r + 0.5 * jax.random.normal(k, r.shape) for r, k in zip(leaves, keys)]
-  return MeanField(mu=jax.tree.map(lambda m: mean_scale * m, q.mu),
-                   rho=jax.tree.unflatten(treedef, rho))
+  q = bnn.init_mean_field(k_mu, input_size, hidden, 1.0)
+  flat, unravel = ravel_pytree(q.rho)
+  rho = inverse_softplus(std) + 0.5 * jax.random.normal(k_rho, flat.shape)
+  return MeanField(mu=jax.tree.map(lambda m: mean_scale * m, q.mu), rho=unravel(rho))
 
 
 @functools.partial(jax.jit, static_argnums=(1, 2, 3))
@@ -72,15 +75,16 @@ def test_label_model_known_answers():
 
 
 def test_outcome_scores_are_derivatives_of_log_probs():
-  d = jax.random.normal(jax.random.PRNGKey(0), (7,)) * 4.0
+  d = 4.0 * jnp.linspace(-2.0, 2.0, 7)
+  scores = jax.jit(outcome_scores)
+  jac = jax.jit(jax.vmap(jax.jacfwd(outcome_log_probs), in_axes=(0, None)))
   for psi in (-10.0, -1.0, 0.7):
-    jac = jax.vmap(jax.jacfwd(lambda x: outcome_log_probs(x, psi)))(d)
-    np.testing.assert_allclose(outcome_scores(d, psi), jac, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(scores(d, psi), jac(d, psi), rtol=1e-5, atol=1e-6)
 
 
 def _buffer(seg1, seg2, mu):
   n, t, d = seg1.shape
-  return add(init_buffer(n + 2, t, d), seg1, seg2, jnp.asarray(mu), jnp.ones(n, bool))
+  return jax.jit(add)(init_buffer(n + 2, t, d), seg1, seg2, jnp.asarray(mu), jnp.ones(n, bool))
 
 
 def test_fit_label_model_known_answers():
@@ -105,9 +109,11 @@ def test_fit_log_tie_matches_grid_search():
   outcomes = jax.nn.one_hot(jax.random.categorical(k_o, jnp.log(jnp.array([0.4, 0.4, 0.2])),
                                                    shape=(40,)), 3)
   valid = jnp.arange(40) < 35
-  psi = fit_log_tie(diffs, outcomes, valid, log_tie_min=-10.0, log_tie_max=5.0, num_steps=20)
+  psi = jax.jit(lambda *a: fit_log_tie(*a, log_tie_min=-10.0, log_tie_max=5.0, num_steps=20))(
+      diffs, outcomes, valid)
   grid = jnp.linspace(-10.0, 5.0, 15001)  # spacing 1e-3
-  lik = jax.vmap(lambda p: tie_log_likelihood(p, diffs, outcomes, valid))(grid)
+  lik = jax.jit(jax.vmap(tie_log_likelihood, in_axes=(0, None, None, None)))(grid, diffs,
+                                                                            outcomes, valid)
   assert abs(float(psi) - float(grid[jnp.argmax(lik)])) < 2e-3
   assert float(tie_log_likelihood(psi, diffs, outcomes, valid)) >= float(jnp.max(lik)) - 1e-4
 
@@ -121,7 +127,7 @@ def test_kl_hessian_diag_matches_jax_hessian():
   rho = (Dense(kernel=jnp.array([[0.0], [-2.0]]), bias=jnp.array([1.5])),)
   q = MeanField(mu=mu, rho=rho)
   flat, unravel = ravel_pytree(q)
-  hess = jax.hessian(lambda v: bnn.kl_between(unravel(v), q))(flat)
+  hess = jax.jit(jax.hessian(lambda v: bnn.kl_between(unravel(v), q)))(flat)
   diag, _ = ravel_pytree(kl_hessian_diag(q))
   np.testing.assert_allclose(jnp.diag(hess), diag, rtol=1e-5)
   np.testing.assert_allclose(hess - jnp.diag(jnp.diag(hess)), 0.0, atol=1e-5)
@@ -131,6 +137,7 @@ def test_kl_hessian_diag_matches_jax_hessian():
   np.testing.assert_allclose(h.rho[0].kernel[0, 0], 0.5 / math.log(2) ** 2, rtol=1e-6)
 
 
+@jax.jit
 def _random_grad(q, key):
   flat, unravel = ravel_pytree(q)
   return unravel(jax.random.normal(key, flat.shape))
@@ -141,8 +148,8 @@ def test_gradient_step_kl_is_the_closed_form_kl():
   g = _random_grad(q, jax.random.PRNGKey(1))
   # A large step, where forming phi' and bnn.kl_between loses nothing to rounding.
   stepped = jax.tree.map(lambda p, gg: p + 0.5 * gg, q, g)
-  np.testing.assert_allclose(gradient_step_kl(q, g, 0.5), bnn.kl_between(stepped, q),
-                             rtol=1e-4)
+  kl = jax.jit(gradient_step_kl)
+  np.testing.assert_allclose(kl(q, g, 0.5), jax.jit(bnn.kl_between)(stepped, q), rtol=1e-4)
   # A tiny step, against the same formula in float64.
   lam = 1e-4
   mu, rho = (np.concatenate([np.ravel(np.asarray(x, np.float64)) for x in jax.tree.leaves(t)])
@@ -151,7 +158,7 @@ def test_gradient_step_kl_is_the_closed_form_kl():
                  for t in (g.mu, g.rho))
   s, s2 = np.logaddexp(0, rho), np.logaddexp(0, rho + lam * g_rho)
   kl64 = np.sum(np.log(s / s2) + (s2**2 + (lam * g_mu) ** 2) / (2 * s**2) - 0.5)
-  np.testing.assert_allclose(gradient_step_kl(q, g, lam), kl64, rtol=1e-5)
+  np.testing.assert_allclose(kl(q, g, lam), kl64, rtol=1e-5)
 
 
 def test_second_order_kl_is_the_kl_of_the_newton_step_to_second_order():
@@ -161,10 +168,9 @@ def test_second_order_kl_is_the_kl_of_the_newton_step_to_second_order():
   newton = jax.tree.map(lambda gg, hh: gg / hh, g, h)  # H^-1 g
   # The exact KL of delta = lambda H^-1 g is 1/2 lambda^2 g^T H^-1 g + O(lambda^3): the ratio
   # tends to 1 linearly in lambda.
-  errors = []
-  for lam in (1e-2, 1e-3):
-    ratio = gradient_step_kl(q, newton, lam) / second_order_kl(q, g, lam)
-    errors.append(abs(float(ratio) - 1.0))
+  ratio = jax.jit(jax.vmap(lambda lam: gradient_step_kl(q, newton, lam)
+                           / second_order_kl(q, g, lam)))(jnp.array([1e-2, 1e-3]))
+  errors = np.abs(np.asarray(ratio) - 1.0)
   assert errors[1] < 2e-2
   assert errors[1] < errors[0] / 3
 
@@ -201,71 +207,82 @@ def test_info_gain_known_answer_on_a_tiny_posterior():
   q = _tiny_posterior()
   eps = jax.tree.map(lambda m: jnp.zeros((1,) + m.shape), q.mu)  # S = 1, theta = mu
   pair = jnp.array([[[[1.0]], [[0.0]]]])  # [N=1, 2, T=1, D=1]: sigma^1 = (1), sigma^2 = (0)
+  terms_fn = jax.jit(info_gain_terms_from_noise, static_argnames=("estimator", "chunk_size"))
   # d = c relu(a) - c relu(0) = 0, so with psi = -inf p = (1/2, 1/2, 0) and the scores are
   # c_mu = (1/2, -1/2, 0). The only nonzero gradient of d is dd/dc = relu(1) - relu(0) = 1 (the
   # others carry a factor c = 0; b2 cancels), and eps = 0 zeroes every rho-gradient.
   # second_order, lambda = 1: KL_left = 1/2 sigma_c^2 (1/2)^2 = 1/2 * 1/4 * 1/4 = 1/32, the same
   # for right, 0 for tie; IG = 1/2 * 1/32 + 1/2 * 1/32 = 1/32.
-  terms = info_gain_terms_from_noise(q, eps, pair, -jnp.inf, step_size=1.0)
+  terms = terms_fn(q, eps, pair, -jnp.inf, step_size=1.0)
   np.testing.assert_allclose(terms.probs[0], [0.5, 0.5, 0.0], atol=1e-7)
   np.testing.assert_allclose(terms.kls[0], [1 / 32, 1 / 32, 0.0], rtol=1e-6, atol=1e-9)
   # exact, lambda = 1: delta mu_c = 1/2, KL = (1/2)^2 / (2 sigma_c^2) = 1/4 / (1/2) = 1/2.
-  terms = info_gain_terms_from_noise(q, eps, pair, -jnp.inf, step_size=1.0, estimator="exact")
+  terms = terms_fn(q, eps, pair, -jnp.inf, step_size=1.0, estimator="exact")
   np.testing.assert_allclose(terms.kls[0], [0.5, 0.5, 0.0], rtol=1e-6, atol=1e-9)
   # exact with lambda = sigma^2 = 1/4 is the Newton step when only mu moves: 1/32 again.
-  terms = info_gain_terms_from_noise(q, eps, pair, -jnp.inf, step_size=0.25, estimator="exact")
+  terms = terms_fn(q, eps, pair, -jnp.inf, step_size=0.25, estimator="exact")
   np.testing.assert_allclose(terms.kls[0], [1 / 32, 1 / 32, 0.0], rtol=1e-6, atol=1e-9)
+  assert terms_fn._cache_size() == 2  # lambda is traced: one program per estimator
 
 
-@pytest.mark.parametrize("estimator,step_size", [("second_order", 1.0), ("exact", 0.05)])
+# The jitted functions under test, shared by the tests below (which use the same shapes:
+# N = 6 pairs of T = 4 steps, D = 3, S = 4, chunks of 4: one scanned chunk and a padded one).
+INFO_GAIN = jax.jit(info_gain, static_argnames=IG_STATIC)
+TERMS = jax.jit(info_gain_terms, static_argnames=IG_STATIC)
+REFERENCE = jax.jit(info_gain_reference, static_argnames=IG_STATIC[:2])
+BALD = jax.jit(bald, static_argnames=("num_samples", "chunk_size"))
+ESTIMATORS = [("second_order", 1.0), ("exact", 0.05)]
+
+
+@pytest.mark.parametrize("estimator,step_size", ESTIMATORS)
 def test_fast_info_gain_equals_per_pair_reference(estimator, step_size):
-  fast = jax.jit(info_gain, static_argnames=IG_STATIC)
-  ref = jax.jit(info_gain_reference, static_argnames=IG_STATIC[:3])
   cache_sizes = []
   for seed in range(2):
     k_q, k_p, k_s = jax.random.split(jax.random.PRNGKey(seed), 3)
     q, pairs, psi = _posterior(k_q), _pairs(k_p, 6), jnp.float32(math.log(0.5))
-    # chunk_size 4 over 6 pairs: one scanned chunk and a remainder.
-    ig = fast(q, pairs, k_s, psi, num_samples=4, step_size=step_size, estimator=estimator,
-              chunk_size=4)
-    expected = [ref(q, pairs[i], k_s, psi, num_samples=4, step_size=step_size,
-                    estimator=estimator) for i in range(6)]
+    terms = TERMS(q, pairs, k_s, psi, num_samples=4, step_size=step_size, estimator=estimator,
+                  chunk_size=4)
+    ig = jnp.sum(terms.probs * terms.kls, -1)
+    expected = [REFERENCE(q, pairs[i], k_s, psi, num_samples=4, step_size=step_size,
+                          estimator=estimator) for i in range(6)]
     assert _rel_err(ig, expected) < 1e-5
     assert np.min(np.asarray(ig)) > 0.0
-    cache_sizes.append((fast._cache_size(), ref._cache_size()))
+    cache_sizes.append((TERMS._cache_size(), REFERENCE._cache_size()))
   assert cache_sizes[1] == cache_sizes[0]  # new data and keys, no recompilation
 
 
-@pytest.mark.parametrize("estimator,step_size", [("second_order", 1.0), ("exact", 0.05)])
+@pytest.mark.parametrize("estimator,step_size", ESTIMATORS)
 def test_info_gain_nonnegative_and_zero_for_identical_segments(estimator, step_size):
-  k_q, k_p, k_s = jax.random.split(jax.random.PRNGKey(0), 3)
-  q, pairs = _posterior(k_q), _pairs(k_p, 8)
-  pairs = pairs.at[4:, 1].set(pairs[4:, 0])  # the last four pairs compare a segment with itself
-  terms = info_gain_terms(q, pairs, k_s, jnp.float32(0.0), num_samples=4, step_size=step_size,
-                          estimator=estimator, chunk_size=8)
+  k_q, k_p, k_s = jax.random.split(jax.random.PRNGKey(7), 3)
+  q, pairs, psi = _posterior(k_q), _pairs(k_p, 6), jnp.float32(0.0)
+  pairs = pairs.at[3:, 1].set(pairs[3:, 0])  # the last three pairs compare a segment with itself
+  terms = TERMS(q, pairs, k_s, psi, num_samples=4, step_size=step_size, estimator=estimator,
+                chunk_size=4)
   ig = jnp.sum(terms.probs * terms.kls, -1)
   np.testing.assert_allclose(jnp.sum(terms.probs, -1), 1.0, rtol=1e-6)
   assert np.all(np.asarray(terms.kls) >= 0.0)
-  assert np.all(np.asarray(ig[:4]) > 1e-3)
+  assert np.all(np.asarray(ig[:3]) > 1e-3)
   # d = 0 under every theta, so grad d = 0 (up to float32 rounding of the two equal sums).
-  assert np.all(np.asarray(ig[4:]) < 1e-9 * np.asarray(ig[:4]).min())
-  assert np.all(np.asarray(bald(q, pairs[4:], k_s, jnp.float32(0.0), num_samples=4)) < 1e-6)
+  assert np.all(np.asarray(ig[3:]) < 1e-9 * np.asarray(ig[:3]).min())
+  mi = BALD(q, pairs, k_s, psi, num_samples=4, chunk_size=4)
+  assert np.all(np.asarray(mi[3:]) < 1e-6) and np.all(np.asarray(mi[:3]) > 1e-3)
 
 
 def test_info_gain_laws():
   k_q, k_p = jax.random.split(jax.random.PRNGKey(0))
-  q, pairs, psi = _posterior(k_q), _pairs(k_p, 5), jnp.float32(-10.0)
-  score = jax.jit(lambda k, chunk: info_gain(q, pairs, k, psi, num_samples=4, step_size=1.0,
-                                             chunk_size=chunk), static_argnums=1)
+  q, pairs, psi = _posterior(k_q), _pairs(k_p, 6), jnp.float32(-10.0)
+
+  def score(k, chunk=4):
+    return INFO_GAIN(q, pairs, k, psi, num_samples=4, step_size=1.0, chunk_size=chunk)
+
   keys = jax.random.split(jax.random.PRNGKey(1), 3)
-  # Same key, same output; chunking (two chunks of 2 and a remainder, or one of 5) changes
-  # nothing.
-  np.testing.assert_array_equal(score(keys[0], 5), score(keys[0], 5))
-  np.testing.assert_allclose(score(keys[0], 2), score(keys[0], 5), rtol=1e-6)
+  # Same key, same output; chunking (a chunk of 4 and a padded one, or one of 6) changes nothing.
+  np.testing.assert_array_equal(score(keys[0]), score(keys[0]))
+  np.testing.assert_allclose(score(keys[0]), score(keys[0], 6), rtol=1e-6)
   # vmap over keys = one call per key.
-  batched = jax.vmap(lambda k: score(k, 5))(keys)
+  batched = jax.vmap(score)(keys)
   for i in range(3):
-    np.testing.assert_allclose(batched[i], score(keys[i], 5), rtol=1e-6)
+    np.testing.assert_allclose(batched[i], score(keys[i]), rtol=1e-6)
   assert not np.allclose(batched[0], batched[1])  # the samples do depend on the key
   # Shapes at the scale of the benchmark, without running it.
   shape = jax.eval_shape(
@@ -299,8 +316,8 @@ def test_second_order_info_gain_matches_bald_for_a_narrow_posterior():
   q = q._replace(rho=jax.tree.map(lambda r: jnp.full_like(r, inverse_softplus(0.003)), q.rho))
   pairs = _pairs(k_p, 6)
   for psi in (-10.0, 0.0):
-    ig = info_gain(q, pairs, k_s, psi, num_samples=1024, step_size=1.0)
-    mi = bald(q, pairs, k_s, psi, num_samples=1024)
+    ig = INFO_GAIN(q, pairs, k_s, jnp.float32(psi), num_samples=1024, step_size=1.0)
+    mi = BALD(q, pairs, k_s, jnp.float32(psi), num_samples=1024)
     np.testing.assert_allclose(ig / mi, 1.0, atol=0.1)
 
 
@@ -309,6 +326,7 @@ def test_second_order_info_gain_matches_bald_for_a_narrow_posterior():
 
 
 def test_mutual_information_known_answers():
+  mutual_information = jax.jit(MUTUAL_INFORMATION)
   certain = jnp.log(jnp.eye(3))  # sample s is sure of outcome s
   # Two samples sure of different outcomes: H[(1/2, 1/2, 0)] - 0 = log 2.
   np.testing.assert_allclose(mutual_information(certain[:2]), math.log(2), rtol=1e-6)
@@ -323,12 +341,13 @@ def test_bald_is_between_zero_and_log3():
   k_q, k_p, k_s = jax.random.split(jax.random.PRNGKey(0), 3)
   q = _posterior(k_q, std=1.0)  # wide: samples disagree, BALD far from 0
   pairs = _pairs(k_p, 64)
-  fn = jax.jit(bald, static_argnames=("num_samples", "chunk_size"))
+  sizes = []
   for psi in (-10.0, 0.0, 2.0):
-    mi = np.asarray(fn(q, pairs, k_s, jnp.float32(psi), num_samples=8, chunk_size=16))
+    mi = np.asarray(BALD(q, pairs, k_s, jnp.float32(psi), num_samples=4, chunk_size=16))
     assert np.all(mi >= -1e-6) and np.all(mi <= math.log(3) + 1e-6)
     assert mi.max() > 0.2
-  assert fn._cache_size() == 1
+    sizes.append(BALD._cache_size())
+  assert sizes[0] == sizes[2]  # no recompilation for a new psi
 
 
 def test_ensemble_disagreement_known_answer():
@@ -356,23 +375,25 @@ def test_random_scores():
 
 
 def test_unrank_pairs_matches_triu_order():
+  unrank = jax.jit(unrank_pairs, static_argnums=1)
   i, j = np.triu_indices(7, 1)
-  np.testing.assert_array_equal(unrank_pairs(jnp.arange(21), 7), np.stack([i, j], -1))
+  np.testing.assert_array_equal(unrank(jnp.arange(21), 7), np.stack([i, j], -1))
   # At the largest m, ranks near the top of int32: rank k = offset(i) + (j - i - 1).
   m = 46340
   total = m * (m - 1) // 2
   ranks = np.concatenate([[0, 1, m - 2, m - 1, total - 2, total - 1],
                           np.random.default_rng(0).integers(0, total, 2000)])
-  ij = np.asarray(unrank_pairs(jnp.asarray(ranks, jnp.int32), m), np.int64)
+  ij = np.asarray(unrank(jnp.asarray(ranks, jnp.int32), m), np.int64)
   assert np.all(ij[:, 0] < ij[:, 1]) and np.all(ij[:, 1] < m)
   np.testing.assert_array_equal(ij[:, 0] * (2 * m - ij[:, 0] - 1) // 2 + ij[:, 1] - ij[:, 0] - 1,
                                 ranks)
 
 
 def test_pair_indices():
-  np.testing.assert_array_equal(pair_indices(None, 4), [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3],
-                                                        [2, 3]])
-  sub = np.asarray(jax.jit(pair_indices, static_argnums=(1, 2))(jax.random.PRNGKey(0), 30, 200))
+  pairs = jax.jit(pair_indices, static_argnums=(1, 2))
+  np.testing.assert_array_equal(pairs(None, 4, None), [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3],
+                                                       [2, 3]])
+  sub = np.asarray(pairs(jax.random.PRNGKey(0), 30, 200))
   assert sub.shape == (200, 2) and np.all(sub[:, 0] < sub[:, 1]) and sub.max() < 30
   assert len({tuple(p) for p in sub}) == 200  # distinct pairs
   with pytest.raises(ValueError, match="num_pairs"):
@@ -405,7 +426,8 @@ def test_cut_segments_stay_inside_episodes():
   # env 1 starts {0, 1, 2, 3}: six windows.
   done = jnp.zeros((6, 2)).at[2, 0].set(1.0)
   data = _rollout(6, 2, done)
-  seg = jax.jit(cut_segments, static_argnums=(2, 3))(data, jax.random.PRNGKey(0), 6, 3)
+  cut = jax.jit(cut_segments, static_argnums=(2, 3))
+  seg = cut(data, jax.random.PRNGKey(0), 6, 3)
   starts = {(int(t), int(e)) for t, e in zip(seg.time, seg.env)}
   assert starts == {(0, 0), (3, 0), (0, 1), (1, 1), (2, 1), (3, 1)}
   steps = np.asarray(seg.time)[:, None] + np.arange(3)
@@ -414,11 +436,11 @@ def test_cut_segments_stay_inside_episodes():
   np.testing.assert_array_equal(seg.features[..., 2], -steps)               # action
   np.testing.assert_array_equal(seg.true_reward, 10 * steps + np.asarray(seg.env)[:, None])
   # A seventh segment must cross the boundary; the shape stays static.
-  assert cut_segments(data, jax.random.PRNGKey(0), 7, 3).features.shape == (7, 3, 3)
+  assert jax.eval_shape(cut, data, jax.random.PRNGKey(0), 7, 3).features.shape == (7, 3, 3)
   with pytest.raises(ValueError, match="num_segments"):
-    cut_segments(data, jax.random.PRNGKey(0), 9, 3)
+    cut(data, jax.random.PRNGKey(0), 9, 3)
   with pytest.raises(ValueError, match="segment_length"):
-    cut_segments(data, jax.random.PRNGKey(0), 2, 7)
+    cut(data, jax.random.PRNGKey(0), 2, 7)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -438,22 +460,32 @@ def test_query_config_validation():
   assert QueryConfig(num_candidates=10, num_pairs=20).pairs_per_round == 20
 
 
+SELECTOR_CFG = dict(num_samples=2, chunk_size=8, segment_length=4, num_candidates=6, num_pairs=12,
+                    top_t=3)
+
+
 @pytest.mark.parametrize("scheme,model", [("infogain", "bnn"), ("bald", "bnn"),
                                           ("random", "mlp"), ("ensemble", "ensemble")])
 def test_query_selector_round(scheme, model):
-  cfg = QueryConfig(scheme=scheme, num_samples=2, chunk_size=8, segment_length=4,
-                    num_candidates=6, num_pairs=12, top_t=3)
+  cfg = QueryConfig(scheme=scheme, **SELECTOR_CFG)
   reward_cfg = RewardConfig(model=model, hidden=(8,), ensemble_size=3)
   selector = make_query_selector(cfg, reward_cfg)
-  params = make_reward_model(reward_cfg, 3).init(jax.random.PRNGKey(0)).params
+  params = jax.jit(make_reward_model(reward_cfg, 3).init)(jax.random.PRNGKey(0)).params
   k_roll, k_prop, k_fit, k_sel = jax.random.split(jax.random.PRNGKey(1), 4)
   data = _rollout(10, 3, jnp.zeros((10, 3)))
   data = data._replace(obs=data.obs + jax.random.normal(k_roll, data.obs.shape))
-  candidates = jax.jit(selector.propose)(data, k_prop)
-  seg = candidates.segments.features
-  buf = _buffer(seg[:2], seg[2:4], [LEFT, TIE])
-  label_model = jax.jit(selector.fit_label_model)(params, buf, k_fit)
+  if scheme == "infogain":  # one full round; the other schemes share propose and the fit
+    candidates = jax.jit(selector.propose)(data, k_prop)
+    seg = candidates.segments.features
+    buf = _buffer(seg[:2], seg[2:4], [LEFT, TIE])
+    label_model = jax.jit(selector.fit_label_model)(params, buf, k_fit)
+    assert -10.0 < float(label_model.log_tie) < 5.0  # one tie in two labels
+  else:
+    candidates = make_query_selector(QueryConfig(**SELECTOR_CFG), RewardConfig()).propose(
+        data, k_prop)
+    label_model = selector.init_label_model()
   query = jax.jit(selector.select)(params, label_model, candidates, k_sel)
+  seg = candidates.segments.features
   assert bool(query.valid.all())
   assert len({tuple(sorted(p)) for p in np.asarray(query.pairs)}) == 3
   assert np.all(np.diff(np.asarray(query.score)) <= 0)
@@ -461,8 +493,6 @@ def test_query_selector_round(scheme, model):
   np.testing.assert_array_equal(query.seg1, seg[query.pairs[:, 0]])
   np.testing.assert_array_equal(query.true_reward2,
                                 candidates.segments.true_reward[query.pairs[:, 1]])
-  if model == "bnn":
-    assert -10.0 < float(label_model.log_tie) < 5.0  # one tie in two labels
 
 
 def test_query_selector_rejects_a_mismatched_model():
@@ -476,10 +506,11 @@ def test_query_selector_rejects_a_mismatched_model():
 # point_nav: information gain points at the part of the box the labels never covered
 
 
-def _point_nav_pairs(key, n, side, t=8):
+@functools.partial(jax.jit, static_argnums=(2, 3))
+def _point_nav_pairs(key, side, n, t=8):
   """n pairs of t-step random walks in point_nav, both walks of a pair from one random start in
-  the left (side = -1) or right (side = +1) half of the box; features (obs, action) and true
-  returns [n, 2]."""
+  the left (side[i] = -1) or right (side[i] = +1) half of the box: features (obs, action)
+  [n, 2, t, 4] and true returns [n, 2]."""
   env = PointNav()
   k_x, k_y, k_a, k_r = jax.random.split(key, 4)
   start = jnp.stack([side * jax.random.uniform(k_x, (n,), minval=0.2, maxval=3.0),
@@ -499,34 +530,45 @@ def _point_nav_pairs(key, n, side, t=8):
   return jnp.stack([feats[:n], feats[n:]], 1), jnp.stack([returns[:n], returns[n:]], 1)
 
 
+@jax.jit
+def _point_nav_scores(q, buf, candidates, key):
+  k_fit, k_score = jax.random.split(key)
+  psi = fit_label_model(q, buf, k_fit, num_samples=8, log_tie_min=-10.0, log_tie_max=5.0,
+                        num_steps=10).log_tie
+  return psi, {
+      "ig": info_gain(q, candidates, k_score, psi, num_samples=8, step_size=1.0),
+      "bald": bald(q, candidates, k_score, psi, num_samples=8),
+      "exact": info_gain(q, candidates, k_score, psi, num_samples=8, step_size=1e-2,
+                         estimator="exact")}
+
+
 def test_point_nav_unlabelled_half_ranks_higher():
-  k_train, k_left, k_right, k_init, k_fit, k_score = jax.random.split(jax.random.PRNGKey(0), 6)
-  # 512 labels, all from walks in the left half (x < 0), labelled by the true return.
-  train, returns = _point_nav_pairs(k_train, 512, -1.0)
-  mu = jnp.where((returns[:, 0] > returns[:, 1])[:, None], jnp.array(LEFT), jnp.array(RIGHT))
-  buf = add(init_buffer(512, 8, 4), train[:, 0], train[:, 1], mu, jnp.ones(512, bool))
-  # The posterior starts at the prior, so parameters the labels do not inform keep its width.
-  cfg = RewardConfig(hidden=(32, 32), prior_std=0.5, init_std=0.5, learning_rate=3e-2,
-                     num_samples=4)
+  k_data, k_init, k_fit, k_score = jax.random.split(jax.random.PRNGKey(0), 4)
+  # 512 labelled pairs, all of walks in the left half (x < 0), labelled by the true return;
+  # 64 candidate pairs in each half. One call: the candidates are pairs 512..639.
+  side = jnp.concatenate([-jnp.ones(512 + 64), jnp.ones(64)])
+  pairs, returns = _point_nav_pairs(k_data, side, 640)
+  train, candidates = pairs[:512], pairs[512:]
+  mu = jnp.where((returns[:512, 0] > returns[:512, 1])[:, None], jnp.array(LEFT),
+                 jnp.array(RIGHT))
+  buf = jax.jit(add)(init_buffer(512, 8, 4), train[:, 0], train[:, 1], mu, jnp.ones(512, bool))
+  # The posterior starts at the prior width everywhere (set here, not left to the model's init
+  # policy), so parameters the labels do not inform keep it; local reparameterisation's
+  # low-variance gradients narrow the informed ones within 300 steps (with shared weight samples
+  # the contrast after 300 steps is 1-3x instead of 10-60x).
+  cfg = RewardConfig(hidden=(32, 32), prior_std=0.5, learning_rate=3e-2, num_samples=4,
+                     local_reparam=True)
   model = make_reward_model(cfg, 4)
-  state, _ = jax.jit(model.fit, static_argnames="num_steps")(model.init(k_init), buf, k_fit,
-                                                             num_steps=300)
-  q = state.params
-  label_model = fit_label_model(q, buf, k_fit, num_samples=8, log_tie_min=-10.0,
-                                log_tie_max=5.0, num_steps=10)
-  assert float(label_model.log_tie) == -10.0  # no ties in the labels
-  left, _ = _point_nav_pairs(k_left, 64, -1.0)
-  right, _ = _point_nav_pairs(k_right, 64, 1.0)
-  candidates = jnp.concatenate([left, right])  # pairs 64.. lie in the unlabelled half
-  psi = label_model.log_tie
-  ig = np.asarray(info_gain(q, candidates, k_score, psi, num_samples=8, step_size=1.0))
-  assert ig[64:].mean() > 1.5 * ig[:64].mean()
-  assert np.median(ig[64:]) > np.median(ig[:64])
-  assert (np.argsort(-ig)[:16] >= 64).mean() >= 0.75
-  mi = np.asarray(bald(q, candidates, k_score, psi, num_samples=8))
-  assert mi[64:].mean() > mi[:64].mean()
-  # The plain gradient step weighs parameters by precision 1/sigma^2, not sigma^2; it still
-  # prefers the unlabelled half, less sharply.
-  exact = np.asarray(info_gain(q, candidates, k_score, psi, num_samples=8, step_size=1e-2,
-                               estimator="exact"))
-  assert exact[64:].mean() > exact[:64].mean()
+  state = jax.jit(model.init)(k_init)
+  prior_rho = jax.tree.map(lambda r: jnp.full_like(r, inverse_softplus(0.5)), state.params.rho)
+  state = state._replace(params=state.params._replace(rho=prior_rho))
+  state, _ = jax.jit(model.fit, static_argnames="num_steps")(state, buf, k_fit, num_steps=300)
+  psi, scores = _point_nav_scores(state.params, buf, candidates, k_score)
+  assert float(psi) == -10.0  # no ties in the labels: the tie model's lower bound
+  ig, mi, exact = (np.asarray(scores[k]) for k in ("ig", "bald", "exact"))
+  # Candidates 64.. lie in the unlabelled half. (Seeds 0-3: mean ratios 25-60 for ig, 11-51 for
+  # bald, 21-34 for exact, median ratios above 27, and the top 16 all in the unlabelled half.)
+  for score in (ig, mi, exact):
+    assert score[64:].mean() > 5.0 * score[:64].mean()
+    assert np.median(score[64:]) > 5.0 * np.median(score[:64])
+    assert (np.argsort(-score)[:16] >= 64).all()

@@ -5,13 +5,16 @@ from __future__ import annotations
 from typing import Callable
 
 import jax
+import jax.numpy as jnp
 
 
 def map_pairs(fn: Callable, pairs, chunk_size: int):
   """``fn`` applied to every pair, ``chunk_size`` pairs at a time.
 
-  ``jax.lax.map`` with ``batch_size``: a ``scan`` over chunks of ``vmap(fn)``, plus one ``vmap``
-  over the remainder, so intermediates are those of one chunk whatever the number of pairs.
+  The N pairs are padded (with zeros) to a whole number of chunks and mapped by a ``lax.scan``
+  over chunks of ``vmap(fn)``, so intermediates are those of one chunk whatever N is, and one
+  chunk body is compiled (``lax.map``'s ``batch_size`` would compile a second one for the
+  remainder). A single chunk is a plain ``vmap``. The padded pairs' outputs are dropped.
 
   Args:
     fn: a function of one pair (leaves without the leading pair axis).
@@ -22,4 +25,15 @@ def map_pairs(fn: Callable, pairs, chunk_size: int):
     ``fn``'s outputs stacked over pairs, leaves [N, ...].
   """
   num = jax.tree.leaves(pairs)[0].shape[0]
-  return jax.lax.map(fn, pairs, batch_size=max(1, min(int(chunk_size), num)))
+  chunk = max(1, min(int(chunk_size), num))
+  num_chunks = -(-num // chunk)
+  if num_chunks == 1:
+    return jax.vmap(fn)(pairs)
+  pad = num_chunks * chunk - num
+
+  def split(x):
+    x = jnp.pad(x, [(0, pad)] + [(0, 0)] * (x.ndim - 1)) if pad else x
+    return x.reshape((num_chunks, chunk) + x.shape[1:])
+
+  out = jax.lax.map(jax.vmap(fn), jax.tree.map(split, pairs))
+  return jax.tree.map(lambda y: y.reshape((num_chunks * chunk,) + y.shape[2:])[:num], out)

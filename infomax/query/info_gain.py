@@ -100,7 +100,7 @@ def second_order_kl(q: bnn.MeanField, grad: bnn.MeanField, step_size: float) -> 
   Args:
     q: the posterior phi.
     grad: g = grad_phi E_q[log p(label | theta)], ``MeanField``-shaped.
-    step_size: lambda.
+    step_size: lambda > 0 (a float or a traced scalar).
 
   Returns:
     The approximate KL, nats, >= 0, scalar.
@@ -130,7 +130,7 @@ def gradient_step_kl(q: bnn.MeanField, grad: bnn.MeanField, step_size: float) ->
   Args:
     q: the posterior phi.
     grad: g, ``MeanField``-shaped.
-    step_size: lambda.
+    step_size: lambda > 0 (a float or a traced scalar).
 
   Returns:
     The KL, nats, >= 0, scalar.
@@ -154,19 +154,29 @@ def _kl_fn(estimator: str):
   return _KL_FNS[estimator]
 
 
-def _pair_terms(q: bnn.MeanField, thetas: networks.Params, eps: networks.Params,
+def _ravel_samples(tree) -> jax.Array:
+  """Params-shaped leaves [S, ...] -> one [S, |theta|] array (``jax.tree.leaves`` order)."""
+  leaves = jax.tree.leaves(tree)
+  return jnp.concatenate([leaf.reshape(leaf.shape[0], -1) for leaf in leaves], axis=1)
+
+
+def _pair_terms(thetas: networks.Params, q_flat: bnn.MeanField, eps_flat: jax.Array,
                 pair: jax.Array, log_tie: jax.Array, step_size: float,
                 estimator: str) -> tuple[jax.Array, jax.Array]:
-  """(probs [3], kls [3]) of one pair [2, T, D], from one backward pass per posterior sample."""
-  num_samples = jax.tree.leaves(eps)[0].shape[0]
+  """(probs [3], kls [3]) of one pair [2, T, D], from one backward pass per posterior sample.
+
+  After the backward passes everything is on flat [|theta|] vectors (``q_flat``, ``eps_flat``
+  [S, |theta|]): the same arithmetic as on the params pytree, in far fewer operations to compile.
+  """
+  num_samples = eps_flat.shape[0]
   d, grad_d = jax.vmap(jax.value_and_grad(return_difference), in_axes=(0, None))(thetas, pair)
-  probs = jnp.exp(predictive_log_probs(d, log_tie))                  # [3]
-  weights = outcome_scores(d, log_tie) / num_samples                 # [S, 3]: c_mu(d_s) / S
-  g_mu = jax.tree.map(lambda g: jnp.tensordot(weights.T, g, axes=1), grad_d)  # [3, ...]
-  g_rho = jax.tree.map(lambda g, e, r: jnp.tensordot(weights.T, g * e, axes=1)
-                       * jax.nn.sigmoid(r), grad_d, eps, q.rho)
+  grad_d = _ravel_samples(grad_d)                                     # [S, |theta|]
+  probs = jnp.exp(predictive_log_probs(d, log_tie))                   # [3]
+  weights = outcome_scores(d, log_tie).T / num_samples                # [3, S]: c_mu(d_s) / S
+  g_mu = weights @ grad_d                                             # [3, |theta|]
+  g_rho = (weights @ (grad_d * eps_flat)) * jax.nn.sigmoid(q_flat.rho)
   kl_fn = _kl_fn(estimator)
-  kls = jax.vmap(lambda g: kl_fn(q, g, step_size))(bnn.MeanField(mu=g_mu, rho=g_rho))
+  kls = jax.vmap(lambda g: kl_fn(q_flat, g, step_size))(bnn.MeanField(mu=g_mu, rho=g_rho))
   return probs, kls
 
 
@@ -181,7 +191,7 @@ def info_gain_terms_from_noise(q: bnn.MeanField, eps: networks.Params, pairs: ja
     eps: the noise, params-shaped, every leaf [S, ...] (``posterior_noise``).
     pairs: candidate pairs [N, 2, T, D] (segment 0 is sigma^1, the "left" one).
     log_tie: psi of the label model, scalar.
-    step_size: lambda, static.
+    step_size: lambda > 0 (a float or a traced scalar).
     estimator: ``second_order`` or ``exact``, static.
     chunk_size: pairs per chunk, static; bounds memory at chunk_size * S * |theta| entries.
 
@@ -193,9 +203,12 @@ def info_gain_terms_from_noise(q: bnn.MeanField, eps: networks.Params, pairs: ja
   """
   _kl_fn(estimator)  # Fail on an unknown estimator before tracing.
   thetas = perturb(q, eps)
+  q_flat = bnn.MeanField(mu=_ravel_samples(jax.tree.map(lambda x: x[None], q.mu))[0],
+                         rho=_ravel_samples(jax.tree.map(lambda x: x[None], q.rho))[0])
+  eps_flat = _ravel_samples(eps)
   probs, kls = map_pairs(
-      lambda pair: _pair_terms(q, thetas, eps, pair, log_tie, step_size, estimator), pairs,
-      chunk_size)
+      lambda pair: _pair_terms(thetas, q_flat, eps_flat, pair, log_tie, step_size, estimator),
+      pairs, chunk_size)
   return InfoGainTerms(probs=probs, kls=kls)
 
 
@@ -214,7 +227,7 @@ def info_gain_terms(q: bnn.MeanField, pairs: jax.Array, key: PRNGKey, log_tie: j
     key: PRNG key of the posterior samples.
     log_tie: psi of the label model, scalar.
     num_samples: S, static.
-    step_size: lambda, static.
+    step_size: lambda > 0 (a float or a traced scalar).
     estimator: ``second_order`` or ``exact``, static.
     chunk_size: pairs per chunk, static; bounds memory at chunk_size * S * |theta| entries.
 
