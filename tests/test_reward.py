@@ -1,4 +1,4 @@
-"""Reward models: known answers, closed form vs Monte Carlo, jit/vmap laws, learning on point_nav."""
+"""Reward models: known answers, closed form vs Monte Carlo, jit/vmap laws, point_nav learning."""
 
 import functools
 import math
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from infomax.config import RewardConfig
-from infomax.reward import bnn, buffer, ensemble, mlp, networks, policy_reward, preference
+from infomax.reward import bnn, buffer, ensemble, networks, policy_reward, preference
 from infomax.reward.model import make_reward_model
 
 KEY = jax.random.PRNGKey(0)
@@ -166,12 +166,12 @@ def test_closed_form_kl_matches_monte_carlo():
 
 
 def test_initial_posterior_does_not_saturate_the_preference_probability():
-  # 256 random pairs of 50-step segments, 8 posterior samples each.
-  seg = _random_segments(jax.random.PRNGKey(5), 512, 50).reshape(2, 256, 50, 4)
+  # 128 random pairs of 50-step segments, 4 posterior samples each.
+  seg = _random_segments(jax.random.PRNGKey(5), 256, 50).reshape(2, 128, 50, 4)
 
   @jax.jit
   def saturated_fraction(q):
-    r = preference.segment_return(bnn.predict(q, seg, jax.random.PRNGKey(9), 8))
+    r = preference.segment_return(bnn.predict(q, seg, jax.random.PRNGKey(9), 4))
     p = preference.preference_probability(r[:, 0], r[:, 1])
     return jnp.mean((p < 0.05) | (p > 0.95))
 

@@ -138,7 +138,10 @@ def mean_reward(q: MeanField, x: jax.Array) -> jax.Array:
 
 
 def gaussian_kl(mean1: jax.Array, std1: jax.Array, mean2: jax.Array, std2: jax.Array) -> jax.Array:
-  """Elementwise KL(N(m1, s1^2) || N(m2, s2^2)) = log(s2 / s1) + (s1^2 + (m1 - m2)^2) / (2 s2^2) - 1/2."""
+  """Elementwise KL(N(m1, s1^2) || N(m2, s2^2)).
+
+  KL = log(s2 / s1) + (s1^2 + (m1 - m2)^2) / (2 s2^2) - 1/2.
+  """
   return (jnp.log(std2) - jnp.log(std1)
           + (jnp.square(std1) + jnp.square(mean1 - mean2)) / (2.0 * jnp.square(std2)) - 0.5)
 

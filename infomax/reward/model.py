@@ -1,4 +1,4 @@
-"""One interface over the three reward models: ``make_reward_model(cfg, input_size) -> RewardModel``.
+"""One interface over the reward models: ``make_reward_model(cfg, input_size) -> RewardModel``.
 
 The preference loop and the policy reward use only these functions, so the Bayesian network, the
 MLP and the ensemble are swapped by ``RewardConfig.model`` alone.
@@ -54,13 +54,26 @@ class RewardModel(NamedTuple):
   num_samples: int
 
 
+class _Parts(NamedTuple):
+  """What each model contributes; ``make_reward_model`` adds Adam, ``update`` and ``fit``."""
+
+  init: Callable
+  predict: Callable
+  mean: Callable
+  sample: Callable
+  loss: Callable
+  slot_weights: Callable  # (state, buffer) -> per-slot sampling weights or None, once per fit
+  draw: Callable  # (weights, buffer, key) -> PairBatch
+  num_samples: int
+
+
 def _state(params, optimizer, bootstrap_keys) -> RewardState:
   return RewardState(params=params, opt_state=optimizer.init(params),
                      bootstrap_keys=bootstrap_keys, num_updates=jnp.zeros((), jnp.int32))
 
 
 def _uniform(cfg: RewardConfig):
-  """(slot_weights, draw) of a model that samples the valid labels uniformly."""
+  """``(slot_weights, draw)`` of a model that samples the valid labels uniformly."""
 
   def slot_weights(state: RewardState, buffer: LabelBuffer) -> None:
     del state, buffer
@@ -89,7 +102,7 @@ def _make_bnn(cfg: RewardConfig, input_size: int, optimizer):
                          kl_weight=cfg.kl_weight, num_samples=cfg.num_samples,
                          local_reparam=cfg.local_reparam)
 
-  return init, predict, bnn.mean_reward, sample, loss, _uniform(cfg), cfg.num_samples
+  return _Parts(init, predict, bnn.mean_reward, sample, loss, *_uniform(cfg), cfg.num_samples)
 
 
 def _make_mlp(cfg: RewardConfig, input_size: int, optimizer):
@@ -109,7 +122,7 @@ def _make_mlp(cfg: RewardConfig, input_size: int, optimizer):
     del key, num_data
     return mlp.mle_loss(params, batch)
 
-  return init, predict, networks.apply_mlp, sample, loss, _uniform(cfg), 1
+  return _Parts(init, predict, networks.apply_mlp, sample, loss, *_uniform(cfg), 1)
 
 
 def _make_ensemble(cfg: RewardConfig, input_size: int, optimizer):
@@ -148,7 +161,7 @@ def _make_ensemble(cfg: RewardConfig, input_size: int, optimizer):
   def draw(weights, buffer, key):
     return ensemble.sample_member_batches(buffer, key, cfg.batch_size, weights)
 
-  return init, predict, mean, sample, loss, (slot_weights, draw), k_members
+  return _Parts(init, predict, mean, sample, loss, slot_weights, draw, k_members)
 
 
 _BUILDERS = {"bnn": _make_bnn, "mlp": _make_mlp, "ensemble": _make_ensemble}
@@ -170,13 +183,13 @@ def make_reward_model(cfg: RewardConfig, input_size: int) -> RewardModel:
   if int(input_size) != input_size or input_size < 1:
     raise ValueError(f"input_size={input_size!r} is invalid; allowed: an integer >= 1")
   optimizer = optax.adam(cfg.learning_rate)
-  init, predict, mean, sample, loss, (slot_weights, draw), num_samples = _BUILDERS[cfg.model](
-      cfg, int(input_size), optimizer)
-  update = make_update(loss, optimizer)
+  parts = _BUILDERS[cfg.model](cfg, int(input_size), optimizer)
+  update = make_update(parts.loss, optimizer)
 
   def draw_batch(state: RewardState, buffer: LabelBuffer, key: PRNGKey) -> PairBatch:
-    return draw(slot_weights(state, buffer), buffer, key)
+    return parts.draw(parts.slot_weights(state, buffer), buffer, key)
 
-  return RewardModel(init=init, predict=predict, mean=mean, sample=sample, loss=loss,
-                     update=update, fit=make_fit(update, draw, slot_weights),
-                     draw_batch=draw_batch, num_samples=num_samples)
+  return RewardModel(init=parts.init, predict=parts.predict, mean=parts.mean,
+                     sample=parts.sample, loss=parts.loss, update=update,
+                     fit=make_fit(update, parts.draw, parts.slot_weights), draw_batch=draw_batch,
+                     num_samples=parts.num_samples)

@@ -32,7 +32,10 @@ OUTPUT_INIT_SCALE = 0.01
 
 
 def reward_inputs(obs: jax.Array, action: jax.Array) -> jax.Array:
-  """The network input (o, a): obs [..., obs_dim], action [..., act_dim] -> [..., obs_dim + act_dim]."""
+  """The network input (o, a): obs [..., obs_dim], action [..., act_dim] -> [..., D].
+
+  D = obs_dim + act_dim; segments and the policy reward must build their inputs the same way.
+  """
   return jnp.concatenate([obs, action], axis=-1)
 
 
@@ -64,7 +67,7 @@ def init_mlp(key: PRNGKey, input_size: int, hidden: tuple[int, ...]) -> Params:
 
 
 def apply_mlp(params: Params, x: jax.Array) -> jax.Array:
-  """r_hat(x; theta): inputs [..., D] -> per-input rewards [...] (ReLU hidden layers, linear output)."""
+  """r_hat(x; theta): inputs [..., D] -> rewards [...] (ReLU hidden layers, linear output)."""
   h = x
   for layer in params[:-1]:
     h = jax.nn.relu(h @ layer.kernel + layer.bias)

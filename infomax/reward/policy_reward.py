@@ -77,7 +77,7 @@ class PolicyReward(NamedTuple):
 
 
 def make_policy_reward(model: RewardModel, cfg: RewardConfig) -> PolicyReward:
-  """Builds the policy reward of ``model`` with mode ``cfg.policy_reward`` and ``cfg.norm_decay``."""
+  """The policy reward of ``model``, with mode ``cfg.policy_reward`` and ``cfg.norm_decay``."""
 
   def reward(params, normalizer: RewardNormalizer, obs: jax.Array, action: jax.Array,
              key: PRNGKey):

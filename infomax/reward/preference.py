@@ -1,7 +1,7 @@
 """The preference likelihood of the seed's section 4.1 (Bradley-Terry on segment returns).
 
-A segment sigma = ((o_1, a_1), ..., (o_T, a_T)) has predicted return R(sigma) = sum_t r_hat(o_t, a_t)
-and, as in Christiano et al. (2017),
+A segment sigma = ((o_1, a_1), ..., (o_T, a_T)) has predicted return
+R(sigma) = sum_t r_hat(o_t, a_t) and, as in Christiano et al. (2017),
 
     P(sigma^1 > sigma^2) = exp R(sigma^1) / (exp R(sigma^1) + exp R(sigma^2))
                          = sigmoid(R(sigma^1) - R(sigma^2)).
