@@ -82,9 +82,12 @@ def test_outcome_scores_are_derivatives_of_log_probs():
     np.testing.assert_allclose(scores(d, psi), jac(d, psi), rtol=1e-5, atol=1e-6)
 
 
+ADD = jax.jit(add)
+
+
 def _buffer(seg1, seg2, mu):
   n, t, d = seg1.shape
-  return jax.jit(add)(init_buffer(n + 2, t, d), seg1, seg2, jnp.asarray(mu), jnp.ones(n, bool))
+  return ADD(init_buffer(n + 2, t, d), seg1, seg2, jnp.asarray(mu), jnp.ones(n, bool))
 
 
 def test_fit_label_model_known_answers():
@@ -462,6 +465,8 @@ def test_query_config_validation():
 
 SELECTOR_CFG = dict(num_samples=2, chunk_size=8, segment_length=4, num_candidates=6, num_pairs=12,
                     top_t=3)
+# Proposing candidates does not depend on the scheme: one compiled propose serves all four.
+PROPOSE = jax.jit(make_query_selector(QueryConfig(**SELECTOR_CFG), RewardConfig()).propose)
 
 
 @pytest.mark.parametrize("scheme,model", [("infogain", "bnn"), ("bald", "bnn"),
@@ -474,18 +479,15 @@ def test_query_selector_round(scheme, model):
   k_roll, k_prop, k_fit, k_sel = jax.random.split(jax.random.PRNGKey(1), 4)
   data = _rollout(10, 3, jnp.zeros((10, 3)))
   data = data._replace(obs=data.obs + jax.random.normal(k_roll, data.obs.shape))
-  if scheme == "infogain":  # one full round; the other schemes share propose and the fit
-    candidates = jax.jit(selector.propose)(data, k_prop)
-    seg = candidates.segments.features
+  candidates = PROPOSE(data, k_prop)
+  seg = candidates.segments.features
+  assert candidates.pairs.shape == (12, 2) and seg.shape == (6, 4, 3)
+  label_model = selector.init_label_model()
+  if scheme == "infogain":  # the tie fit once; for ensemble and random it is the initial model
     buf = _buffer(seg[:2], seg[2:4], [LEFT, TIE])
     label_model = jax.jit(selector.fit_label_model)(params, buf, k_fit)
     assert -10.0 < float(label_model.log_tie) < 5.0  # one tie in two labels
-  else:
-    candidates = make_query_selector(QueryConfig(**SELECTOR_CFG), RewardConfig()).propose(
-        data, k_prop)
-    label_model = selector.init_label_model()
   query = jax.jit(selector.select)(params, label_model, candidates, k_sel)
-  seg = candidates.segments.features
   assert bool(query.valid.all())
   assert len({tuple(sorted(p)) for p in np.asarray(query.pairs)}) == 3
   assert np.all(np.diff(np.asarray(query.score)) <= 0)
@@ -551,7 +553,7 @@ def test_point_nav_unlabelled_half_ranks_higher():
   train, candidates = pairs[:512], pairs[512:]
   mu = jnp.where((returns[:512, 0] > returns[:512, 1])[:, None], jnp.array(LEFT),
                  jnp.array(RIGHT))
-  buf = jax.jit(add)(init_buffer(512, 8, 4), train[:, 0], train[:, 1], mu, jnp.ones(512, bool))
+  buf = ADD(init_buffer(512, 8, 4), train[:, 0], train[:, 1], mu, jnp.ones(512, bool))
   # The posterior starts at the prior width everywhere (set here, not left to the model's init
   # policy), so parameters the labels do not inform keep it; local reparameterisation's
   # low-variance gradients narrow the informed ones within 300 steps (with shared weight samples

@@ -44,12 +44,13 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jax.flatten_util import ravel_pytree
 
 from infomax.config import IG_ESTIMATORS
 from infomax.query._batching import map_pairs
-from infomax.query.posterior import perturb, posterior_noise
 from infomax.query.label_model import (outcome_log_probs, outcome_scores, predictive_log_probs,
                                        return_difference, return_differences)
+from infomax.query.posterior import perturb, posterior_noise
 from infomax.reward import bnn, networks
 from infomax.types import PRNGKey
 
@@ -203,8 +204,7 @@ def info_gain_terms_from_noise(q: bnn.MeanField, eps: networks.Params, pairs: ja
   """
   _kl_fn(estimator)  # Fail on an unknown estimator before tracing.
   thetas = perturb(q, eps)
-  q_flat = bnn.MeanField(mu=_ravel_samples(jax.tree.map(lambda x: x[None], q.mu))[0],
-                         rho=_ravel_samples(jax.tree.map(lambda x: x[None], q.rho))[0])
+  q_flat = bnn.MeanField(mu=ravel_pytree(q.mu)[0], rho=ravel_pytree(q.rho)[0])
   eps_flat = _ravel_samples(eps)
   probs, kls = map_pairs(
       lambda pair: _pair_terms(thetas, q_flat, eps_flat, pair, log_tie, step_size, estimator),
@@ -275,6 +275,9 @@ def info_gain_reference(q: bnn.MeanField, pair: jax.Array, key: PRNGKey, log_tie
   probs = jnp.exp(predictive_log_probs(diffs(q), log_tie))
   gain = jnp.zeros(())
   for outcome in range(3):
-    expected_log_lik = lambda phi, k=outcome: jnp.mean(outcome_log_probs(diffs(phi), log_tie)[:, k])
+
+    def expected_log_lik(phi, k=outcome):
+      return jnp.mean(outcome_log_probs(diffs(phi), log_tie)[:, k])
+
     gain = gain + probs[outcome] * kl_fn(q, jax.grad(expected_log_lik)(q), step_size)
   return gain

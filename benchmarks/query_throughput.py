@@ -1,0 +1,162 @@
+"""Query-scoring throughput: pairs scored per second by information gain and BALD.
+
+Scores N random candidate pairs [N, 2, T, D] (point_nav's D = obs 2 + action 2, T = 50) under a
+mean-field posterior over the default reward network (2 x 64 ReLU), for S posterior samples,
+and compares the fast information gain (``infomax.query.info_gain``: one backward pass per
+sample shared by the three outcomes, chunked) with the plain per-pair autodiff reference
+(``info_gain_reference``: three backward passes, one jitted call per pair from Python) in the
+same run. Also reported: the reference mapped over all pairs in chunks (``lax.map``, no Python
+loop, still three backward passes), which isolates the gain from sharing the gradients, and the
+compiled program's temporary memory, which does not grow with N.
+
+Timings are after compilation: the median of ``--repeats`` calls, each ending in
+``block_until_ready``. The per-pair reference is timed on ``--ref-pairs`` pairs.
+
+Usage:
+  python benchmarks/query_throughput.py                          # GPU: N 1e3..1e5, S 1, 8, 32
+  python benchmarks/query_throughput.py --sizes 1000 --samples 1 8 --chunk-size 64   # CPU
+Writes a JSON record with --json PATH.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import platform
+import statistics
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+
+from infomax.query import bald, info_gain, info_gain_reference
+from infomax.query._batching import map_pairs
+from infomax.reward import MeanField, init_mean_field
+
+
+def _parse():
+  p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  p.add_argument("--sizes", type=int, nargs="+", default=[1_000, 10_000, 100_000],
+                 help="numbers of candidate pairs N")
+  p.add_argument("--samples", type=int, nargs="+", default=[1, 8, 32],
+                 help="posterior samples S")
+  p.add_argument("--segment-length", type=int, default=50, help="T")
+  p.add_argument("--feature-size", type=int, default=4, help="D = obs_dim + act_dim")
+  p.add_argument("--hidden", type=int, nargs="+", default=[64, 64],
+                 help="reward network hidden widths")
+  p.add_argument("--chunk-size", type=int, default=1024, help="pairs per chunk")
+  p.add_argument("--estimator", default="second_order", choices=["second_order", "exact"])
+  p.add_argument("--ref-pairs", type=int, default=64,
+                 help="pairs timed with the per-pair reference loop")
+  p.add_argument("--ref-map-max", type=int, default=10_000,
+                 help="largest N for which the lax.map'ed reference is timed")
+  p.add_argument("--repeats", type=int, default=3, help="timed calls per measurement")
+  p.add_argument("--seed", type=int, default=0)
+  p.add_argument("--json", default=None, help="write the results to this JSON file")
+  return p.parse_args()
+
+
+def _posterior(key, feature_size, hidden):
+  """A posterior away from its initialisation: means scaled up, sigmas spread over 0.01-0.3."""
+  k_init, k_rho = jax.random.split(key)
+  q = init_mean_field(k_init, feature_size, tuple(hidden), 0.05)
+  leaves, treedef = jax.tree.flatten(q.rho)
+  keys = jax.random.split(k_rho, len(leaves))
+  rho = [jnp.log(jnp.expm1(jax.random.uniform(k, r.shape, minval=0.01, maxval=0.3)))
+         for k, r in zip(keys, leaves)]
+  return MeanField(mu=jax.tree.map(lambda m: 3.0 * m, q.mu), rho=jax.tree.unflatten(treedef, rho))
+
+
+def _time(fn, *args, repeats):
+  """(median seconds per call, compile seconds) of a jitted fn, after one warm-up call."""
+  t0 = time.perf_counter()
+  compiled = fn.lower(*args).compile()
+  compile_s = time.perf_counter() - t0
+  jax.block_until_ready(compiled(*args))
+  times = []
+  for _ in range(repeats):
+    t0 = time.perf_counter()
+    jax.block_until_ready(compiled(*args))
+    times.append(time.perf_counter() - t0)
+  return statistics.median(times), compile_s, compiled
+
+
+def _temp_mib(compiled):
+  try:
+    return compiled.memory_analysis().temp_size_in_bytes / 2**20
+  except Exception:  # noqa: BLE001 - not every backend reports it
+    return float("nan")
+
+
+def main():
+  args = _parse()
+  device = jax.devices()[0]
+  header = {
+      "device": f"{device.platform}: {device.device_kind} (x{jax.device_count()})",
+      "jax": jax.__version__, "python": platform.python_version(),
+      "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+      "command": "python " + " ".join(sys.argv),
+      "T": args.segment_length, "D": args.feature_size, "hidden": args.hidden,
+      "chunk_size": args.chunk_size, "estimator": args.estimator, "ref_pairs": args.ref_pairs,
+  }
+  for k, v in header.items():
+    print(f"# {k}: {v}")
+  k_q, k_pairs, k_score = jax.random.split(jax.random.PRNGKey(args.seed), 3)
+  q = _posterior(k_q, args.feature_size, args.hidden)
+  num_params = sum(leaf.size for leaf in jax.tree.leaves(q.mu))
+  print(f"# |theta| = {num_params}, |phi| = {2 * num_params}")
+  psi = jnp.float32(-10.0)
+  step_size = 1.0 if args.estimator == "second_order" else 1e-4
+  cols = ("N", "S", "IG pairs/s", "BALD pairs/s", "ref loop pairs/s", "ref map pairs/s",
+          "IG / ref loop", "IG / ref map", "IG temp MiB", "IG compile s")
+  print("| " + " | ".join(cols) + " |")
+  print("|" + "---|" * len(cols))
+  rows = []
+  for s in args.samples:
+    ig_fn = jax.jit(lambda q, p, k, s=s: info_gain(
+        q, p, k, psi, num_samples=s, step_size=step_size, estimator=args.estimator,
+        chunk_size=args.chunk_size))
+    bald_fn = jax.jit(lambda q, p, k, s=s: bald(q, p, k, psi, num_samples=s,
+                                                 chunk_size=args.chunk_size))
+    ref_fn = jax.jit(lambda q, p, k, s=s: info_gain_reference(
+        q, p, k, psi, num_samples=s, step_size=step_size, estimator=args.estimator))
+    ref_map_fn = jax.jit(lambda q, p, k, s=s: map_pairs(
+        lambda pair: info_gain_reference(q, pair, k, psi, num_samples=s, step_size=step_size,
+                                         estimator=args.estimator), p, args.chunk_size))
+    for n in args.sizes:
+      pairs = jax.random.normal(k_pairs, (n, 2, args.segment_length, args.feature_size))
+      ig_t, ig_compile, ig_c = _time(ig_fn, q, pairs, k_score, repeats=args.repeats)
+      bald_t, _, _ = _time(bald_fn, q, pairs, k_score, repeats=args.repeats)
+      # The per-pair reference: one jitted call per pair from Python.
+      r = min(args.ref_pairs, n)
+      ref_c = ref_fn.lower(q, pairs[0], k_score).compile()
+      jax.block_until_ready(ref_c(q, pairs[0], k_score))
+      ref_times = []
+      for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready([ref_c(q, pairs[i], k_score) for i in range(r)])
+        ref_times.append(time.perf_counter() - t0)
+      ref_rate = r / statistics.median(ref_times)
+      ref_map_rate = float("nan")
+      if n <= args.ref_map_max:
+        ref_map_t, _, _ = _time(ref_map_fn, q, pairs, k_score, repeats=args.repeats)
+        ref_map_rate = n / ref_map_t
+      row = {"N": n, "S": s, "ig_pairs_per_s": n / ig_t, "bald_pairs_per_s": n / bald_t,
+             "ref_loop_pairs_per_s": ref_rate, "ref_map_pairs_per_s": ref_map_rate,
+             "ig_over_ref_loop": n / ig_t / ref_rate,
+             "ig_over_ref_map": n / ig_t / ref_map_rate, "ig_temp_mib": _temp_mib(ig_c),
+             "ig_compile_s": ig_compile}
+      rows.append(row)
+      print(f"| {n} | {s} | {row['ig_pairs_per_s']:,.0f} | {row['bald_pairs_per_s']:,.0f} | "
+            f"{ref_rate:,.0f} | {ref_map_rate:,.0f} | {row['ig_over_ref_loop']:,.1f}x | "
+            f"{row['ig_over_ref_map']:,.1f}x | {row['ig_temp_mib']:,.1f} | {ig_compile:.1f} |",
+            flush=True)
+      if args.json:
+        with open(args.json, "w") as f:
+          json.dump({**header, "num_params": num_params, "rows": rows}, f, indent=1)
+
+
+if __name__ == "__main__":
+  main()
