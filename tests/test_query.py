@@ -21,7 +21,7 @@ from infomax.query import (bald, cut_segments, ensemble_disagreement, fit_label_
                            tie_log_likelihood, unrank_pairs)
 from infomax.query import mutual_information as MUTUAL_INFORMATION
 from infomax.reward import (LEFT, RIGHT, TIE, Dense, MeanField, add, bnn, init_buffer,
-                            make_reward_model)
+                            make_reward_model, preference_log_probs)
 from infomax.reward.bnn import inverse_softplus
 from infomax.types import Transition
 
@@ -70,6 +70,10 @@ def test_label_model_known_answers():
   # Scores at psi = -inf: (1 - sigmoid(d), -sigmoid(d), 1/2 - sigmoid(d)) = (0.1, -0.9, -0.4).
   np.testing.assert_allclose(outcome_scores(jnp.asarray(2 * math.log(3.0)), -jnp.inf),
                              [0.1, -0.9, -0.4], rtol=1e-5)
+  # At psi = -inf, left/right are the reward model's Bradley-Terry log-probabilities.
+  r1, r2 = jnp.array([0.3, -2.0, 5.0]), jnp.array([1.0, 4.0, -1.0])
+  np.testing.assert_allclose(outcome_log_probs(r1 - r2, -jnp.inf)[:, :2],
+                             preference_log_probs(r1, r2), rtol=1e-6)
   # LEFT, RIGHT, TIE -> one-hot outcomes.
   np.testing.assert_array_equal(label_outcomes(jnp.asarray([LEFT, RIGHT, TIE])), np.eye(3))
 

@@ -8,6 +8,7 @@
 - ``baselines``: uniform random and ensemble disagreement (Christiano et al. 2017).
 - ``label_model``: the three-outcome label model p_psi(mu | sigma^1, sigma^2), Davidson ties on
   the posterior predictive, psi fitted by maximum likelihood.
+- ``posterior``: the S posterior samples every scorer shares (one noise draw per call).
 - ``candidates``: segments cut from rollouts, their pairs, top-t selection without repeats.
 - ``selector``: ``make_query_selector(QueryConfig, RewardConfig) -> QuerySelector``.
 
@@ -34,12 +35,10 @@ from infomax.query.selector import Candidates, Query, QuerySelector, make_query_
 __all__ = [
     "Candidates", "InfoGainTerms", "LEFT_OUTCOME", "LabelModel", "NUM_OUTCOMES", "Query",
     "QuerySelector", "RIGHT_OUTCOME", "Segments", "TIE_OUTCOME", "bald", "cut_segments",
-    "ensemble_disagreement", "fit_label_model", "fit_log_tie", "gather_pairs",
-    "gradient_step_kl", "info_gain", "info_gain_reference", "info_gain_terms",
-    "info_gain_terms_from_noise",
+    "ensemble_disagreement", "fit_label_model", "fit_log_tie", "gather_pairs", "gradient_step_kl",
+    "info_gain", "info_gain_reference", "info_gain_terms", "info_gain_terms_from_noise",
     "init_label_model", "kl_hessian_diag", "label_outcomes", "make_query_selector",
-    "mutual_information", "num_all_pairs", "outcome_log_probs", "outcome_scores",
-    "pair_indices", "perturb", "posterior_noise", "predictive_log_probs", "random_scores",
-    "return_difference", "return_differences", "second_order_kl", "select_top",
-    "tie_log_likelihood", "unrank_pairs",
+    "mutual_information", "num_all_pairs", "outcome_log_probs", "outcome_scores", "pair_indices",
+    "perturb", "posterior_noise", "predictive_log_probs", "random_scores", "return_difference",
+    "return_differences", "second_order_kl", "select_top", "tie_log_likelihood", "unrank_pairs",
 ]

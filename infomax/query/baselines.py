@@ -1,4 +1,4 @@
-"""The baseline query schemes of Christiano et al. (2017): uniform random and ensemble disagreement."""
+"""The baselines of Christiano et al. (2017): uniform random and ensemble disagreement."""
 
 from __future__ import annotations
 

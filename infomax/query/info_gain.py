@@ -4,7 +4,7 @@ For a candidate pair (sigma^1, sigma^2) and each outcome mu in {left, right, tie
 the variational parameters phi = (mu, rho) on that single label gives phi'_mu; the information
 gain is the posterior's expected change,
 
-    IG(sigma^1, sigma^2) = sum_mu p_psi(mu | sigma^1, sigma^2) KL(q(theta; phi'_mu) || q(theta; phi))
+    IG = sum_mu p_psi(mu | sigma^1, sigma^2) KL(q(theta; phi'_mu) || q(theta; phi))
 
 in nats (Houthooft et al. 2016, "VIME", eqs. 10-12), with p_psi the label model of
 ``label_model``. The update ascends the one-label ELBO whose prior is the current posterior,
@@ -19,8 +19,9 @@ d log p(mu | d, psi) / dd is a scalar (``label_model.outcome_scores``). The labe
 the weights c_mu(d_s): one backward pass of d per posterior sample serves all three outcomes. By
 the chain rule through theta = mu + softplus(rho) eps,
 
-    grad_mu  = (1/S) sum_s c_mu(d_s) grad_theta d(theta_s)                     =: A_mu
-    grad_rho = sigmoid(rho) (1/S) sum_s c_mu(d_s) eps_s grad_theta d(theta_s)   =: sigmoid(rho) B_mu.
+    grad_mu  = (1/S) sum_s c_mu(d_s) grad_theta d(theta_s)                =: A_mu,
+    grad_rho = sigmoid(rho) (1/S) sum_s c_mu(d_s) eps_s grad_theta d(theta_s)
+             =: sigmoid(rho) B_mu.
 
 Two estimators of the KL (``estimator``):
 
@@ -33,8 +34,9 @@ Two estimators of the KL (``estimator``):
 
 Identical segments give d = 0 for every theta, hence grad d = 0 and IG = 0 exactly.
 
-The fast path (``info_gain``) scores pairs in chunks of ``chunk_size`` with ``lax.map``: at most
-chunk_size * S * |theta| gradient entries exist at once, never [N, |phi|]. ``info_gain_reference``
+The fast path (``info_gain``) scores pairs in chunks of ``chunk_size`` (a ``lax.scan`` over
+chunks of a ``vmap``): at most chunk_size * S * |theta| gradient entries exist at once, never
+[N, |phi|]. ``info_gain_reference``
 is the plain per-pair, per-outcome autodiff of the same quantity, kept as the test oracle.
 """
 

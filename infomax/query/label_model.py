@@ -69,11 +69,18 @@ def outcome_log_probs(diff: jax.Array, log_tie: jax.Array) -> jax.Array:
     log_tie: psi, scalar (``-inf`` gives Bradley-Terry exactly).
 
   Returns:
-    Log-probabilities [..., 3], finite for any finite d.
+    Log-probabilities [..., 3], finite for any finite d and psi.
   """
   half = 0.5 * diff
   logits = jnp.stack([half, -half, jnp.broadcast_to(log_tie, diff.shape)], axis=-1)
-  return jax.nn.log_softmax(logits, axis=-1)
+  # log_softmax as z - m - log1p(sum of the other exp(z_j - m)), m the largest logit: unlike
+  # m + log(sum) this keeps full relative precision for log-probabilities near 0 (a confident
+  # prediction), as Bradley-Terry's log_sigmoid does. m is taken at the argmax, not by max, so
+  # that its gradient goes to that one logit and autodiff is exact when logits tie.
+  top = jnp.argmax(logits, axis=-1)[..., None]
+  m = jnp.take_along_axis(logits, top, axis=-1)
+  others = jnp.where(jnp.arange(NUM_OUTCOMES) == top, 0.0, jnp.exp(logits - m))
+  return logits - m - jnp.log1p(jnp.sum(others, axis=-1, keepdims=True))
 
 
 def outcome_scores(diff: jax.Array, log_tie: jax.Array) -> jax.Array:
