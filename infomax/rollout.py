@@ -20,7 +20,8 @@ def collect(env: Env, act: ActFn, env_state: State, key: PRNGKey, unroll_length:
 
   Args:
     env: a batched ``Env``.
-    act: ``act(obs[B, obs_dim], key) -> (action[B, act_dim], ActExtras)``.
+    act: ``act(obs[B, obs_dim], key) -> (action[B, act_dim], ActExtras)``; actions are clipped
+      to [-1, 1] before the environment sees them (``raw_action`` keeps the sample).
     env_state: batched environment state (B environments).
     key: PRNG key; one fresh subkey per step.
     unroll_length: T, a static number of steps.
@@ -31,6 +32,10 @@ def collect(env: Env, act: ActFn, env_state: State, key: PRNGKey, unroll_length:
 
   def step(state: State, k: PRNGKey):
     action, extras = act(state.obs, k)
+    # Environments take actions in [-1, 1] (Brax's convention); an unsquashed Gaussian policy's
+    # samples are clipped here, so the environment and the reward model see the same, bounded
+    # action (a learned r_hat(o, a) fed raw samples can be exploited by ever larger actions).
+    action = jnp.clip(action, -1.0, 1.0)
     nstate = env.step(state, action)
     transition = Transition(
         obs=state.obs,
