@@ -93,7 +93,7 @@ def run_ours(name, p, num_envs, timesteps, backend, seed, chunks=4):
               sps=iters * steps_per_iter / train_s, eval_det=ev[True], eval_stoch=ev[False]), env
 
 
-def run_brax(name, p, num_envs, timesteps, backend, seed, env):
+def run_brax(p, num_envs, timesteps, backend, seed, env):
   base = brax_envs.get_environment(p["brax_name"], backend=backend)
   times = [time.perf_counter()]
   brax_metrics = {}
@@ -149,7 +149,7 @@ def main(argv=None):
     timesteps = int(p["timesteps"] * args.scale)
     ours, env = run_ours(name, p, args.num_envs, timesteps, args.backend, args.seed)
     print(f"[{name}] ours: {ours}", flush=True)
-    theirs = run_brax(name, p, args.num_envs, ours["env_steps"], args.backend, args.seed, env)
+    theirs = run_brax(p, args.num_envs, ours["env_steps"], args.backend, args.seed, env)
     print(f"[{name}] brax: {theirs}", flush=True)
     rows.append(dict(env=name, num_envs=args.num_envs, ours=ours, brax=theirs,
                      return_ratio=ours["eval_det"] / theirs["eval_det"] if theirs["eval_det"] else None,

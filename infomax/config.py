@@ -145,10 +145,6 @@ class RLConfig:
   def env_steps_per_iteration(self) -> int:
     return self.num_envs * self.unroll_length
 
-  @property
-  def total_env_steps(self) -> int:
-    return self.env_steps_per_iteration * self.num_iterations
-
 
 LABEL_SCHEDULES = ("constant", "anneal")
 

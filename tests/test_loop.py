@@ -100,3 +100,20 @@ def test_cli_kill9_and_resume_is_bit_identical(tmp_path):
   assert ra == rb
   sa, sb = json.load(open(a / "summary.json")), json.load(open(b / "summary.json"))
   assert sa["eval_return_per_seed"] == sb["eval_return_per_seed"]
+
+
+def test_cli_sigterm_saves_then_exits(tmp_path):
+  out = tmp_path / "run"
+  proc = subprocess.Popen(_cli(out, "--checkpoint-every", "100"), stdout=subprocess.DEVNULL,
+                          stderr=subprocess.PIPE, text=True)
+  metrics = out / "metrics.jsonl"
+  deadline = time.time() + 600
+  while time.time() < deadline and not (metrics.exists() and metrics.stat().st_size > 0):
+    time.sleep(0.2)
+  # A checkpoint every 100 chunks means none before the end unless SIGTERM forces one.
+  proc.send_signal(signal.SIGTERM)
+  _, err = proc.communicate(timeout=600)
+  assert proc.returncode == 143, err
+  assert "received SIGTERM" in err and "--resume" in err
+  saved = [int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit()]
+  assert len(saved) == 1 and 2 <= saved[0] < 8
