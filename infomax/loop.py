@@ -1,6 +1,6 @@
 """The preference-learning cycle (the seed's Algorithm 1) as one pure, compiled function.
 
-``make_cycle(...) -> Cycle(init, step, run)``. One ``step(state, key)``:
+``make_cycle(...) -> Cycle(init, step, run, run_seeds)``. One ``step(state, key)``:
 
 1. roll out the policy in the batched environments (``rollout.collect``);
 2. update the policy (PPO or TRPO) on the learned reward r_hat (``reward.policy_reward``: one

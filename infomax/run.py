@@ -25,10 +25,9 @@ import signal
 import sys
 import time
 
+from infomax.config import QUERY_SCHEMES
 from infomax.envs.registry import BACKENDS, ENV_NAMES
-
-QUERY_SCHEMES = ("infogain", "bald", "random", "ensemble")
-TEACHERS = ("oracle", "boltzmann", "mistake", "myopic", "skip", "equal")
+from infomax.labelers.synthetic import TEACHERS
 _SAVED_ARGS = ("env", "algo", "true_reward", "query", "teacher", "labels", "label_every",
                "schedule", "policy_reward", "segment_length", "candidates", "cycles", "steps", "num_envs", "unroll_length",
                "episode_length", "backend", "seed", "seeds", "chunk", "eval_envs",

@@ -69,7 +69,7 @@ def ppo_loss(params: nets.PolicyParams, normalizer, data: Transition, reward: ja
   return loss, metrics
 
 
-def _minibatches(tree, key: PRNGKey, num_minibatches: int):
+def shuffled_minibatches(tree, key: PRNGKey, num_minibatches: int):
   """Shuffles the B axis of [T, B, ...] leaves and splits it into [M, T, B/M, ...]."""
   b = jax.tree.leaves(tree)[0].shape[1]
   perm = jax.random.permutation(key, b)
@@ -120,7 +120,7 @@ def make_ppo(observation_size: int, action_size: int, num_envs: int,
 
     def epoch(carry, k):
       k_perm, k_loss = jax.random.split(k)
-      batches = _minibatches((data, reward), k_perm, cfg.num_minibatches)
+      batches = shuffled_minibatches((data, reward), k_perm, cfg.num_minibatches)
       return jax.lax.scan(minibatch_step, carry,
                           (batches, jax.random.split(k_loss, cfg.num_minibatches)))
 

@@ -23,7 +23,7 @@ from jax.flatten_util import ravel_pytree
 
 from infomax.config import TRPOConfig
 from infomax.policy import networks as nets
-from infomax.policy.ppo import _minibatches, gae
+from infomax.policy.ppo import gae, shuffled_minibatches
 from infomax.types import PRNGKey, Transition
 
 
@@ -123,7 +123,7 @@ def make_trpo(observation_size: int, action_size: int, num_envs: int,
 
     def epoch(carry, k):
       return jax.lax.scan(minibatch_step, carry,
-                          _minibatches((data.obs, vs), k, cfg.value_minibatches))
+                          shuffled_minibatches((data.obs, vs), k, cfg.value_minibatches))
 
     (value_params, opt_state), losses = jax.lax.scan(
         epoch, (state.params.value, state.opt_state), jax.random.split(key, cfg.value_epochs))
