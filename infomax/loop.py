@@ -1,6 +1,6 @@
 """The preference-learning cycle (the seed's Algorithm 1) as one pure, compiled function.
 
-``make_cycle(...) -> Cycle(init, step, run, run_seeds)``. One ``step(state, key)``:
+``make_cycle(...) -> Cycle(init, step, run, run_seeds, ask, answer)``. One ``step(state, key)``:
 
 1. roll out the policy in the batched environments (``rollout.collect``);
 2. update the policy (PPO or TRPO) on the learned reward r_hat (``reward.policy_reward``: one
@@ -16,6 +16,12 @@ queries (the mask of a static top-t), so a run asks exactly ``label_budget``; "c
 answers are counted and dropped. Before the new labels are learned, the current model's accuracy
 on them is measured (held-out by construction), with the Pearson correlation between predicted
 and true returns of the round's candidate segments.
+
+A human teacher answers on the host, so with one the labelling cycles are split at the labelling
+boundary: ``ask(state, key)`` runs the cycle up to the chosen pairs (a ``LabelRequest``, with the
+physics positions to render them), the host collects the answers, and ``answer(state, request,
+answers, key)`` finishes the cycle with them. With the same key and the oracle's answers the two
+halves compute what ``step`` does; the cycles between rounds run as chunks of ``run_seeds``.
 """
 
 from __future__ import annotations
@@ -32,7 +38,7 @@ from infomax.envs.registry import Env
 from infomax.labelers.synthetic import TeacherConfig, label
 from infomax.policy.networks import PolicyOptimizer, PolicyState
 from infomax.query.label_model import LabelModel
-from infomax.query.selector import QuerySelector, make_query_selector
+from infomax.query.selector import Query, QuerySelector, make_query_selector
 from infomax.reward.buffer import LabelBuffer, add, init_buffer
 from infomax.reward.model import RewardModel, make_reward_model
 from infomax.reward.policy_reward import PolicyReward, RewardNormalizer, make_policy_reward
@@ -70,6 +76,44 @@ class CycleState(NamedTuple):
   skipped: jax.Array
 
 
+class LabelRequest(NamedTuple):
+  """A labelling round's queries, posed inside the cycle, waiting for the teacher's answers.
+
+  Attributes:
+    query: the top t pairs in decreasing score order (``Query``).
+    asked: the pairs to answer, [t] bool: valid and within the round's share of the budget.
+    qpos1: physics positions along the left segments, [t, T, nq] (to render them; see
+      ``envs.physics_positions``); None when the rollout did not record them.
+    qpos2: along the right segments, [t, T, nq], or None.
+    return_correlation: Pearson correlation of predicted and true returns of the round's
+      candidate segments, before the new labels (a diagnostic), scalar.
+    cycle_metrics: the rollout's and the policy update's metrics of this cycle.
+  """
+
+  query: Query
+  asked: jax.Array
+  qpos1: jax.Array | None
+  qpos2: jax.Array | None
+  return_correlation: jax.Array
+  cycle_metrics: dict
+
+
+class _CycleKeys(NamedTuple):
+  roll: PRNGKey
+  reward: PRNGKey
+  update: PRNGKey
+  label: PRNGKey
+
+
+class _RoundKeys(NamedTuple):
+  propose: PRNGKey
+  select: PRNGKey
+  teach: PRNGKey
+  fit: PRNGKey
+  tie: PRNGKey
+  eval: PRNGKey
+
+
 class Cycle(NamedTuple):
   """The cycle as pure functions.
 
@@ -81,12 +125,20 @@ class Cycle(NamedTuple):
       (vmapped), in step with one another. Prefer it to ``vmap(run)``: under ``vmap`` the
       labelling ``lax.cond`` would see a batched predicate and run both branches every cycle;
       here the cycle counter stays unbatched.
+    ask: ``ask(state, key) -> (state, LabelRequest)``: a labelling cycle (``state.cycle %
+      label_every == 0``) up to the chosen pairs, for a teacher outside the compiled program.
+      ``key`` is the cycle's key, as ``step`` would take it. Contains no ``cond``: vmap it.
+    answer: ``answer(state, request, answers[t], key) -> (state, metrics)``: the rest of that
+      cycle with the answers (``ANSWER_*`` codes; entries not ``asked`` are ignored) and the
+      same ``key``.
   """
 
   init: Callable[[PRNGKey], CycleState]
   step: Callable[[CycleState, PRNGKey], tuple[CycleState, dict]]
   run: Callable[[CycleState, jax.Array], tuple[CycleState, dict]]
   run_seeds: Callable[[CycleState, jax.Array], tuple[CycleState, dict]]
+  ask: Callable[[CycleState, PRNGKey], tuple[CycleState, LabelRequest]]
+  answer: Callable[[CycleState, LabelRequest, jax.Array, PRNGKey], tuple[CycleState, dict]]
   optimizer: PolicyOptimizer
   reward_model: RewardModel
   selector: QuerySelector
@@ -130,7 +182,7 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
     loop: the cycle schedule and label budget.
     reward_cfg: the reward model.
     query_cfg: the query scheme; ``top_t`` must be at least the largest round's share.
-    teacher: the synthetic teacher.
+    teacher: the synthetic teacher of ``step`` (``ask`` / ``answer`` leave answering to the host).
 
   Raises:
     ValueError: on inconsistent settings (the message names the value and what is allowed).
@@ -167,35 +219,53 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
         cycle=jnp.zeros((), jnp.int32), queries=jnp.zeros((), jnp.int32),
         skipped=jnp.zeros((), jnp.int32))
 
-  def label_round(state: CycleState, data, key: PRNGKey, cycle: jax.Array):
-    k_propose, k_select, k_teach, k_fit, k_tie, k_eval = jax.random.split(key, 6)
+  def pose(state: CycleState, data, keys: _RoundKeys, cycle: jax.Array,
+           cycle_metrics: dict) -> LabelRequest:
     n = schedule[cycle // loop.label_every]
-    candidates = selector.propose(data, k_propose)
-    query = selector.select(state.reward.params, state.label_model, candidates, k_select)
+    candidates = selector.propose(data, keys.propose)
+    query = selector.select(state.reward.params, state.label_model, candidates, keys.select)
     asked = query.valid & (jnp.arange(top_t) < n)
-    answers = label(teacher, jnp.stack([query.true_reward1, query.true_reward2], 1), k_teach)
-    mu, answered = answer_to_label(answers.answer)
+    seg = candidates.segments
+    seg_pred = reward_model.mean(state.reward.params, seg.features).sum(-1)
+    corr = _pearson(seg_pred, seg.true_reward.sum(-1))
+    qpos1 = qpos2 = None
+    if data.qpos is not None:
+      steps = seg.time[:, None] + jnp.arange(query_cfg.segment_length)
+      qpos = data.qpos[steps, seg.env[:, None]]                               # [m, T, nq]
+      qpos1, qpos2 = qpos[query.pairs[:, 0]], qpos[query.pairs[:, 1]]
+    return LabelRequest(query=query, asked=asked, qpos1=qpos1, qpos2=qpos2,
+                        return_correlation=corr, cycle_metrics=cycle_metrics)
+
+  def learn(state: CycleState, request: LabelRequest, answer: jax.Array, keys: _RoundKeys):
+    query, asked = request.query, request.asked
+    mu, answered = answer_to_label(answer)
     keep = asked & answered
     # Held-out diagnostics, before the model sees these labels.
-    pred = reward_model.predict(state.reward.params, jnp.stack([query.seg1, query.seg2]), k_eval)
+    pred = reward_model.predict(state.reward.params, jnp.stack([query.seg1, query.seg2]),
+                                keys.eval)
     p_left = preference_probability(pred[:, 0].sum(-1), pred[:, 1].sum(-1)).mean(0)   # [t]
     decided = keep & (mu[:, 0] != mu[:, 1])
     correct = jnp.where(mu[:, 0] > mu[:, 1], p_left > 0.5, p_left < 0.5)
     accuracy = jnp.sum(correct & decided) / jnp.maximum(jnp.sum(decided), 1)
-    seg_pred = reward_model.mean(state.reward.params, candidates.segments.features).sum(-1)
-    corr = _pearson(seg_pred, candidates.segments.true_reward.sum(-1))
     labels = add(state.labels, query.seg1, query.seg2, mu, keep)
-    reward, fit_metrics = reward_model.fit(state.reward, labels, k_fit, loop.reward_fit_steps)
-    label_model = selector.fit_label_model(reward.params, labels, k_tie)
+    reward, fit_metrics = reward_model.fit(state.reward, labels, keys.fit, loop.reward_fit_steps)
+    label_model = selector.fit_label_model(reward.params, labels, keys.tie)
     state = state._replace(
         reward=reward, labels=labels, label_model=label_model,
         queries=state.queries + jnp.sum(asked, dtype=jnp.int32),
-        skipped=state.skipped + jnp.sum(asked & (answers.answer == ANSWER_CANT_TELL),
-                                        dtype=jnp.int32))
+        skipped=state.skipped + jnp.sum(asked & (answer == ANSWER_CANT_TELL), dtype=jnp.int32))
     metrics = {"heldout_accuracy": jnp.where(jnp.sum(decided) > 0, accuracy, NAN),
-               "return_correlation": corr, "reward_loss": fit_metrics["loss"][-1],
-               "top_score": query.score[0], "log_tie": label_model.log_tie}
+               "return_correlation": request.return_correlation,
+               "reward_loss": fit_metrics["loss"][-1], "top_score": query.score[0],
+               "log_tie": label_model.log_tie}
     return state, metrics
+
+  def label_round(state: CycleState, data, k_label: PRNGKey, cycle: jax.Array):
+    keys = _RoundKeys(*jax.random.split(k_label, 6))
+    request = pose(state, data, keys, cycle, {})
+    query = request.query
+    answers = label(teacher, jnp.stack([query.true_reward1, query.true_reward2], 1), keys.teach)
+    return learn(state, request, answers.answer, keys)
 
   def no_round(state: CycleState, data, key: PRNGKey, cycle: jax.Array):
     del data, key, cycle
@@ -203,21 +273,42 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
     return state, {"heldout_accuracy": nan, "return_correlation": nan, "reward_loss": nan,
                    "top_score": nan, "log_tie": state.label_model.log_tie}
 
-  def step_at(state: CycleState, key: PRNGKey, cycle: jax.Array):
-    k_roll, k_reward, k_update, k_label = jax.random.split(key, 4)
+  def act(state: CycleState, keys: _CycleKeys, record_qpos: bool = False):
     env_state, data = collect(env, lambda o, k: optimizer.act(state.policy, o, k), state.env,
-                              k_roll, rl.unroll_length)
+                              keys.roll, rl.unroll_length, record_qpos=record_qpos)
     reward, reward_norm = policy_reward.reward(state.reward.params, state.reward_norm, data.obs,
-                                               data.action, k_reward)
-    policy, policy_metrics = optimizer.update(state.policy, data, reward, k_update)
+                                               data.action, keys.reward)
+    policy, policy_metrics = optimizer.update(state.policy, data._replace(qpos=None), reward,
+                                              keys.update)
     state = state._replace(policy=policy, reward_norm=reward_norm, env=env_state)
-    is_round = cycle % loop.label_every == 0
-    state, label_metrics = jax.lax.cond(is_round, label_round, no_round, state, data, k_label,
-                                         cycle)
+    return state, data, {**policy_metrics, **episode_stats(data)}
+
+  def finish(state: CycleState, cycle_metrics: dict, label_metrics: dict):
     state = state._replace(cycle=state.cycle + 1)
-    metrics = {**policy_metrics, **episode_stats(data), **label_metrics,
-               "queries": state.queries, "labels": state.labels.count, "skipped": state.skipped}
+    metrics = {**cycle_metrics, **label_metrics, "queries": state.queries,
+               "labels": state.labels.count, "skipped": state.skipped}
     return state, metrics
+
+  def step_at(state: CycleState, key: PRNGKey, cycle: jax.Array):
+    keys = _CycleKeys(*jax.random.split(key, 4))
+    state, data, cycle_metrics = act(state, keys)
+    is_round = cycle % loop.label_every == 0
+    state, label_metrics = jax.lax.cond(is_round, label_round, no_round, state, data, keys.label,
+                                         cycle)
+    return finish(state, cycle_metrics, label_metrics)
+
+  def ask(state: CycleState, key: PRNGKey):
+    keys = _CycleKeys(*jax.random.split(key, 4))
+    cycle = state.cycle
+    state, data, cycle_metrics = act(state, keys, record_qpos=True)
+    return state, pose(state, data, _RoundKeys(*jax.random.split(keys.label, 6)), cycle,
+                       cycle_metrics)
+
+  def answer(state: CycleState, request: LabelRequest, answers: jax.Array, key: PRNGKey):
+    k_label = _CycleKeys(*jax.random.split(key, 4)).label
+    state, label_metrics = learn(state, request, answers,
+                                 _RoundKeys(*jax.random.split(k_label, 6)))
+    return finish(state, request.cycle_metrics, label_metrics)
 
   def step(state: CycleState, key: PRNGKey):
     return step_at(state, key, state.cycle)
@@ -234,5 +325,6 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
     (states, _), metrics = jax.lax.scan(body, (states, states.cycle[0]), jnp.swapaxes(keys, 0, 1))
     return states, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), metrics)
 
-  return Cycle(init=init, step=step, run=run, run_seeds=run_seeds, optimizer=optimizer,
+  return Cycle(init=init, step=step, run=run, run_seeds=run_seeds, ask=ask, answer=answer,
+               optimizer=optimizer,
                reward_model=reward_model, selector=selector, labels_per_round=per_round)

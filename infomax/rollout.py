@@ -8,14 +8,16 @@ import jax
 import jax.numpy as jnp
 from brax.envs.base import State
 
-from infomax.envs.registry import Env
+from infomax import sharding
+from infomax.envs.registry import Env, physics_positions
 from infomax.policy.networks import ActExtras
 from infomax.types import PRNGKey, Transition
 
 ActFn = Callable[[jax.Array, PRNGKey], tuple[jax.Array, ActExtras]]
 
 
-def collect(env: Env, act: ActFn, env_state: State, key: PRNGKey, unroll_length: int):
+def collect(env: Env, act: ActFn, env_state: State, key: PRNGKey, unroll_length: int,
+            record_qpos: bool = False):
   """Steps ``env`` for ``unroll_length`` steps with the stochastic policy ``act``.
 
   Args:
@@ -25,6 +27,8 @@ def collect(env: Env, act: ActFn, env_state: State, key: PRNGKey, unroll_length:
     env_state: batched environment state (B environments).
     key: PRNG key; one fresh subkey per step.
     unroll_length: T, a static number of steps.
+    record_qpos: also record the physics positions before each step (``Transition.qpos``), to
+      render segments of the rollout; static.
 
   Returns:
     ``(env_state, Transition)`` with the final state and a time-major [T, B] transition batch.
@@ -36,7 +40,8 @@ def collect(env: Env, act: ActFn, env_state: State, key: PRNGKey, unroll_length:
     # samples are clipped here, so the environment and the reward model see the same, bounded
     # action (a learned r_hat(o, a) fed raw samples can be exploited by ever larger actions).
     action = jnp.clip(action, -1.0, 1.0)
-    nstate = env.step(state, action)
+    # Under a mesh (``sharding.shard``) the environments stay split over the batch devices.
+    nstate = sharding.constrain(env.step(state, action), 0, "num_envs")
     transition = Transition(
         obs=state.obs,
         action=action,
@@ -49,9 +54,11 @@ def collect(env: Env, act: ActFn, env_state: State, key: PRNGKey, unroll_length:
         next_obs=nstate.obs,
         episode_return=nstate.info["episode_metrics"]["sum_reward"],
         metrics=dict(nstate.metrics),
+        qpos=physics_positions(state) if record_qpos else None,
     )
     return nstate, transition
 
+  env_state = sharding.constrain(env_state, 0, "num_envs")
   return jax.lax.scan(step, env_state, jax.random.split(key, unroll_length))
 
 

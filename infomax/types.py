@@ -27,6 +27,8 @@ class Transition(NamedTuple):
     episode_return: running true return of the episode, including this step; it is the
       complete episode return where ``done``, [T, B].
     metrics: the environment's per-step metrics (e.g. point_nav's ``distance``), each [T, B].
+    qpos: physics positions before each step, [T, B, nq] (``envs.physics_positions``), recorded
+      only when asked for (``collect(..., record_qpos=True)``: to render segments); else None.
   """
 
   obs: jax.Array
@@ -40,3 +42,4 @@ class Transition(NamedTuple):
   next_obs: jax.Array
   episode_return: jax.Array
   metrics: dict[str, jax.Array]
+  qpos: jax.Array | None = None

@@ -62,6 +62,14 @@ class Env(NamedTuple):
     return -(-self.episode_length // self.action_repeat)
 
 
+def physics_positions(state: State) -> jax.Array:
+  """The generalised positions of a (batched) environment state, [..., nq]: MuJoCo's qpos for
+  the MJX tasks, the position for point_nav (whose physics state is the position itself). Enough
+  to render a frame (``infomax.label_server.render``)."""
+  pipeline_state = state.pipeline_state
+  return getattr(pipeline_state, "q", pipeline_state)
+
+
 def _valid_overrides(name: str) -> set[str]:
   brax_name, _ = _ENVS[name]
   common = {"episode_length", "action_repeat"}
