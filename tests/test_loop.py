@@ -117,3 +117,34 @@ def test_cli_sigterm_saves_then_exits(tmp_path):
   assert "received SIGTERM" in err and "--resume" in err
   saved = [int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit()]
   assert len(saved) == 1 and 2 <= saved[0] < 8
+
+
+def test_cli_nan_stops_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch, capsys):
+  """Parameters turned NaN in cycles 5-6 stop the run (exit 1) with a message naming the cycles;
+  the checkpoint of cycle 4 stays the latest and holds finite values."""
+  import infomax.loop
+  from infomax import checkpoint
+  from infomax import run as cli
+
+  real = infomax.loop.make_cycle
+
+  def poisoned(*args, **kwargs):
+    cycle = real(*args, **kwargs)
+
+    def run_seeds(states, keys):
+      states, metrics = cycle.run_seeds(states, keys)
+      bad = states.cycle[0] > 4
+      params = jax.tree.map(lambda x: jnp.where(bad, jnp.nan, x), states.policy.params)
+      return states._replace(policy=states.policy._replace(params=params)), metrics
+
+    return cycle._replace(run_seeds=run_seeds)
+
+  monkeypatch.setattr(infomax.loop, "make_cycle", poisoned)
+  out = tmp_path / "run"
+  assert cli.main(_cli(out, "--checkpoint-every", "1")[3:]) == 1
+  err = capsys.readouterr().err
+  assert "non-finite parameters in cycles 5-6" in err and "(cycle 4) is kept" in err, err
+  ckpt = out / "checkpoints"
+  assert checkpoint.latest_step(str(ckpt)) == 4
+  rows = [json.loads(l) for l in open(out / "metrics.jsonl")]
+  assert [r["cycle"] for r in rows] == [1, 2, 3, 4]
