@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import optax
 from brax.training.agents.ppo.losses import compute_gae
 
+from infomax import sharding
 from infomax.config import PPOConfig
 from infomax.policy import networks as nets
 from infomax.types import PRNGKey, Transition
@@ -70,7 +71,11 @@ def ppo_loss(params: nets.PolicyParams, normalizer, data: Transition, reward: ja
 
 
 def shuffled_minibatches(tree, key: PRNGKey, num_minibatches: int):
-  """Shuffles the B axis of [T, B, ...] leaves and splits it into [M, T, B/M, ...]."""
+  """Shuffles the B axis of [T, B, ...] leaves and splits it into [M, T, B/M, ...].
+
+  Under a mesh (``sharding.shard``) each minibatch's B/M environments are split over the batch
+  devices, so every device takes its share of every gradient step.
+  """
   b = jax.tree.leaves(tree)[0].shape[1]
   perm = jax.random.permutation(key, b)
 
@@ -79,7 +84,8 @@ def shuffled_minibatches(tree, key: PRNGKey, num_minibatches: int):
     x = x.reshape(x.shape[:1] + (num_minibatches, b // num_minibatches) + x.shape[2:])
     return jnp.swapaxes(x, 0, 1)
 
-  return jax.tree.map(split, tree)
+  return sharding.constrain(jax.tree.map(split, tree), 2,
+                            "environments per minibatch (num_envs / num_minibatches)")
 
 
 def make_ppo(observation_size: int, action_size: int, num_envs: int,
