@@ -93,7 +93,10 @@ def run_ours(name, p, num_envs, timesteps, backend, seed, chunks=4):
               sps=iters * steps_per_iter / train_s, eval_det=ev[True], eval_stoch=ev[False]), env
 
 
-def run_brax(p, num_envs, timesteps, backend, seed, env):
+def run_brax(p, num_envs, timesteps, backend, seed, env, *, num_evals=5, num_eval_envs=128,
+             evaluate_policy=True):
+  """Brax's ``ppo.train`` on the true reward; ``evaluate_policy=False`` skips our evaluation of
+  its final policy (a throughput-only run), ``num_evals`` >= 3 keeps a steady last epoch."""
   base = brax_envs.get_environment(p["brax_name"], backend=backend)
   times = [time.perf_counter()]
   brax_metrics = {}
@@ -106,18 +109,18 @@ def run_brax(p, num_envs, timesteps, backend, seed, env):
       epoch_sps.append(float(metrics["training/sps"]))
 
   make_policy, params, _ = brax_ppo.train(
-      environment=base, num_timesteps=timesteps, num_evals=5, episode_length=p["episode_length"],
+      environment=base, num_timesteps=timesteps, num_evals=num_evals, episode_length=p["episode_length"],
       action_repeat=p["action_repeat"], num_envs=num_envs, batch_size=num_envs // p["num_minibatches"],
       num_minibatches=p["num_minibatches"], unroll_length=p["unroll_length"],
       num_updates_per_batch=p["num_updates_per_batch"], discounting=p["discounting"],
       learning_rate=p["learning_rate"], entropy_cost=p["entropy_cost"],
       reward_scaling=p["reward_scaling"], normalize_observations=True, gae_lambda=0.95,
-      clipping_epsilon=0.3, seed=seed, progress_fn=progress, num_eval_envs=128)
+      clipping_epsilon=0.3, seed=seed, progress_fn=progress, num_eval_envs=num_eval_envs)
   # Brax times each training epoch itself ('training/sps'); its first epoch includes compilation,
   # so the last of the four epochs is the steady-state figure, as ours is timed after compiling.
   k_eval = jax.random.split(jax.random.PRNGKey(seed), 3)[2]
-  ev = {}
-  for det in (True, False):
+  ev = {True: None, False: None}
+  for det in (True, False) if evaluate_policy else ():
     pol = make_policy(params, deterministic=det)
     ev[det] = float(jnp.mean(jax.jit(lambda k: evaluate(env, lambda o, kk: pol(o, kk)[0], k, 128))(
         k_eval)["episode_return"]))
