@@ -177,3 +177,15 @@ def test_same_key_same_result_no_recompile():
   assert all(bool(jnp.array_equal(x, y)) for x, y in zip(leaves(a), leaves(b)))
   np.testing.assert_array_equal(ma["policy_loss"], mb["policy_loss"])
   assert not all(bool(jnp.array_equal(x, y)) for x, y in zip(leaves(a), leaves(c)))
+
+
+@pytest.mark.parametrize("distribution", ["normal", "tanh_normal"])
+def test_initial_state_is_not_weak_typed(distribution):
+  # A weak-typed initial leaf (Brax's Gaussian std parameter) becomes strong after an update, so
+  # a jitted chunk chained on its own output compiled three times (seen: 15 s a chunk on CPU).
+  net = NetworkConfig(policy_hidden=(8,), value_hidden=(8,), distribution=distribution)
+  ppo = make_ppo(2, 2, 4, PPOConfig(num_minibatches=2, network=net))
+  state = jax.jit(ppo.init)(jax.random.PRNGKey(0))
+  weak = [jax.tree_util.keystr(p) for p, x in jax.tree_util.tree_leaves_with_path(
+      (state.params, state.opt_state)) if x.weak_type]
+  assert not weak, weak

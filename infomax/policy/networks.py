@@ -94,7 +94,9 @@ def init_params(networks: PolicyNetworks, observation_size: int, key: PRNGKey):
   params = PolicyParams(policy=networks.policy_network.init(k_policy),
                         value=networks.value_network.init(k_value))
   normalizer = running_statistics.init_state(specs.Array((observation_size,), jnp.dtype("float32")))
-  return params, normalizer
+  # Brax's Gaussian std parameter comes out weak-typed and an update makes it strong, so a jitted
+  # chunk chained on its own output compiled again on each of its first calls.
+  return jax.tree.map(lambda x: jnp.asarray(x, x.dtype), params), normalizer
 
 
 def make_act(networks: PolicyNetworks):
