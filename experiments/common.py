@@ -1,0 +1,297 @@
+"""Shared pieces of the figure scripts: building a run from a preset, running it in chunks with an
+evaluation of the policy's true return between chunks, interval statistics, the reward landscape,
+JSON and plotting helpers.
+
+Everything here drives the library's pure pieces from the host (``Cycle.run_seeds``,
+``Trainer.run_seeds``, ``rl.evaluate``); nothing in ``infomax`` is changed by these scripts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from infomax.config import QueryConfig
+from infomax.envs import make_env
+from infomax.labelers import teacher_preset
+from infomax.loop import labels_per_round, make_cycle
+from infomax.presets import preset
+from infomax.rl import evaluate, make_optimizer, make_trainer
+
+ENVS = ("point_nav", "reacher", "pendulum", "hopper")
+SCHEMES = ("infogain", "bald", "random", "ensemble")
+
+
+def log(*parts: Any) -> None:
+  """Progress to stdout, flushed (a long run shows where it is)."""
+  print(time.strftime("%H:%M:%S"), *parts, flush=True)
+
+
+def save_json(path: str, obj: Any) -> None:
+  """Writes ``obj`` atomically (a killed run never leaves half a file)."""
+  tmp = path + ".tmp"
+  with open(tmp, "w") as f:
+    json.dump(obj, f, indent=1, default=float)
+  os.replace(tmp, path)
+
+
+def versions() -> dict[str, str]:
+  import importlib.metadata as md
+
+  out = {"python": sys.version.split()[0], "device": str(jax.devices()[0]),
+         "platform": jax.devices()[0].platform, "device_count": jax.device_count()}
+  for name in ("jax", "jaxlib", "brax", "mujoco", "mujoco-mjx", "flax", "optax"):
+    try:
+      out[name] = md.version(name)
+    except md.PackageNotFoundError:
+      pass
+  return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Building a run
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+  """What one figure run is: an env preset, a query scheme and the knobs the scripts expose.
+
+  ``scale`` multiplies the preset's cycles and label budget (so the label schedule keeps its
+  shape); ``num_envs`` / ``candidates`` / ``query`` override the preset when given.
+  """
+
+  env: str
+  scheme: str = "infogain"
+  scale: float = 1.0
+  num_envs: int | None = None
+  candidates: int | None = None
+  eval_points: int = 12
+  query: dict = dataclasses.field(default_factory=dict)
+  backend: str = "mjx"
+
+
+class Built:
+  """An env, its configs and the loop (or true-reward trainer), sized for ``spec``."""
+
+  def __init__(self, spec: RunSpec, true_reward: bool = False):
+    pre = preset(spec.env)
+    overrides = dict(pre.env_overrides)
+    if spec.env != "point_nav":
+      overrides["backend"] = spec.backend
+    self.spec = spec
+    self.env = make_env(spec.env, **overrides)
+    rl = pre.rl if spec.num_envs is None else dataclasses.replace(pre.rl, num_envs=spec.num_envs)
+    self.algo_cfg = pre.ppo
+    if rl.num_envs % self.algo_cfg.num_minibatches:
+      self.algo_cfg = dataclasses.replace(self.algo_cfg,
+                                          num_minibatches=math.gcd(rl.num_envs,
+                                                                   self.algo_cfg.num_minibatches))
+    label_every = pre.loop.label_every
+    # Whole evaluation chunks of whole labelling periods: one compiled chunk for the run.
+    cycles = max(2 * label_every, int(round(pre.loop.num_cycles * spec.scale)))
+    chunk = max(label_every, label_every * round(cycles / spec.eval_points / label_every))
+    cycles = chunk * max(1, round(cycles / chunk))
+    self.chunk, self.cycles = chunk, cycles
+    self.rl = dataclasses.replace(rl, num_iterations=cycles)
+    self.steps_per_cycle = self.rl.env_steps_per_iteration * self.env.action_repeat
+    self.loop = dataclasses.replace(
+        pre.loop, num_cycles=cycles,
+        label_budget=max(1, int(round(pre.loop.label_budget * spec.scale))))
+    self.per_round = labels_per_round(self.loop)
+    model = "ensemble" if spec.scheme == "ensemble" else pre.reward.model
+    self.reward = dataclasses.replace(pre.reward, model=model)
+    q = dict(scheme=spec.scheme, top_t=int(self.per_round.max()))
+    if spec.candidates:
+      q["num_candidates"] = spec.candidates
+    q.update(spec.query)
+    self.query = dataclasses.replace(pre.query, **q)
+    self.teacher = teacher_preset("oracle")
+    if true_reward:
+      self.program = make_trainer(self.env, self.rl, self.algo_cfg)
+      self.optimizer = self.program.optimizer
+    else:
+      self.optimizer = make_optimizer(self.env, self.rl, self.algo_cfg)
+      self.program = make_cycle(self.env, self.rl, self.optimizer, self.loop, self.reward,
+                                self.query, self.teacher)
+
+  def labels_at_cycle(self, cycles_done: np.ndarray) -> np.ndarray:
+    """Labels asked after ``c`` cycles (rounds at cycles 0, n, 2n, ... below c)."""
+    cum = np.concatenate([[0], np.cumsum(self.per_round)])
+    rounds = np.minimum(-(-np.asarray(cycles_done) // self.loop.label_every), len(self.per_round))
+    return cum[rounds]
+
+  def record(self) -> dict:
+    out = {"spec": dataclasses.asdict(self.spec), "cycles": self.cycles, "chunk": self.chunk,
+           "steps_per_cycle": self.steps_per_cycle, "rl": dataclasses.asdict(self.rl),
+           "ppo": dataclasses.asdict(self.algo_cfg), "loop": dataclasses.asdict(self.loop),
+           "labels_per_round": self.per_round.tolist()}
+    for name in ("reward", "query", "teacher"):
+      out[name] = dataclasses.asdict(getattr(self, name))
+    return out
+
+
+def seed_keys(seed: int, seeds: int) -> tuple[jax.Array, jax.Array, jax.Array]:
+  """(init, train, eval) keys [S, 2] for seeds seed .. seed + S - 1 (as ``infomax.run``)."""
+  keys = jnp.stack([jax.random.PRNGKey(seed + i) for i in range(seeds)])
+  return tuple(jnp.stack(k) for k in zip(*[jax.random.split(k, 3) for k in keys]))
+
+
+def _cycle_keys(k_train: jax.Array, start: int, n: int) -> jax.Array:
+  return jax.vmap(lambda kk: jax.vmap(lambda c: jax.random.fold_in(kk, c))(
+      start + jnp.arange(n)))(k_train)
+
+
+def make_evaluator(built: Built, eval_envs: int):
+  """``jit(vmap)`` over seeds of the true return of the policy's mode, one episode, [S]."""
+  opt, env = built.optimizer, built.env
+
+  def one(policy, key):
+    ev = evaluate(env, lambda o, k: opt.mode(policy, o), key, eval_envs)
+    return ev["episode_return"].mean()
+
+  return jax.jit(jax.vmap(one))
+
+
+def run_curve(built: Built, seed: int, seeds: int, eval_envs: int, label: str = "",
+              snapshot=None) -> dict:
+  """Runs ``built.program`` for S seeds in chunks and evaluates the policy between chunks.
+
+  Args:
+    built: the run.
+    seed: first seed.
+    seeds: S, vmapped in one program.
+    eval_envs: fresh environments per evaluation.
+    label: prefix of the progress lines.
+    snapshot: optional ``snapshot(cycles_done, state)`` called after every chunk (host side).
+
+  Returns:
+    A JSON-able dict: ``cycles`` [C+1] (0, chunk, 2 chunk, ...), ``labels`` [C+1] (asked so far,
+    from the schedule), ``env_steps`` [C+1], ``returns`` [S][C+1] (true return of the policy's
+    mode, mean over ``eval_envs`` episodes), per-chunk training diagnostics and timings.
+  """
+  k_init, k_train, k_eval = seed_keys(seed, seeds)
+  t0 = time.perf_counter()
+  state = jax.jit(jax.vmap(built.program.init))(k_init)
+  run = jax.jit(built.program.run_seeds)
+  ev = make_evaluator(built, eval_envs)
+  is_loop = hasattr(state, "queries")
+  returns = [np.asarray(ev(state.policy, jax.vmap(lambda k: jax.random.fold_in(k, 0))(k_eval)))]
+  cycles, queries, acc, corr, train_ret = [0], [0], [], [], []
+  if snapshot:
+    snapshot(0, state)
+  compile_s, done = None, 0
+  while done < built.cycles:
+    tc = time.perf_counter()
+    state, m = run(state, _cycle_keys(k_train, done, built.chunk))
+    m = jax.tree.map(np.asarray, m)
+    if compile_s is None:
+      compile_s = time.perf_counter() - tc
+    done += built.chunk
+    r = np.asarray(ev(state.policy, jax.vmap(lambda k: jax.random.fold_in(k, done))(k_eval)))
+    returns.append(r)
+    cycles.append(done)
+    train_ret.append(np.nanmean(m["episode_return"], axis=1).tolist())
+    if is_loop:
+      queries.append(int(np.asarray(state.queries).mean()))
+      acc.append(np.nanmean(m["heldout_accuracy"], axis=1).tolist())
+      corr.append(np.nanmean(m["return_correlation"], axis=1).tolist())
+    if snapshot:
+      snapshot(done, state)
+    lab = f" labels {queries[-1]:4d}" if is_loop else ""
+    log(f"{label} cycle {done:4d}/{built.cycles}{lab} eval return {r.mean():9.2f} "
+        f"(seeds {np.round(r, 1).tolist()}) {time.perf_counter() - t0:6.0f}s")
+  labels = built.labels_at_cycle(np.asarray(cycles))
+  if is_loop:
+    assert list(labels) == queries, (labels, queries)  # the schedule is exact
+  out = {"cycles": cycles, "labels": labels.tolist(),
+         "env_steps": (np.asarray(cycles) * built.steps_per_cycle).tolist(),
+         "returns": np.stack(returns, 1).tolist(), "train_episode_return": train_ret,
+         "wall_s": round(time.perf_counter() - t0, 1),
+         "first_chunk_s": round(compile_s or 0.0, 1)}
+  if is_loop:
+    out["heldout_accuracy"] = acc
+    out["return_correlation"] = corr
+  return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Statistics
+
+
+def t_interval(x: np.ndarray, level: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+  """Mean and Student-t interval over seeds (axis 0): mean +- t_{(1+level)/2, S-1} s / sqrt(S)."""
+  from scipy import stats
+
+  x = np.asarray(x, np.float64)
+  n = x.shape[0]
+  mean = x.mean(0)
+  if n < 2:
+    return mean, mean, mean
+  half = stats.t.ppf(0.5 + level / 2, n - 1) * x.std(0, ddof=1) / math.sqrt(n)
+  return mean, mean - half, mean + half
+
+
+def welch_diff(a: np.ndarray, b: np.ndarray, level: float = 0.95):
+  """Mean of a - b over seeds (axis 0) with a Welch t interval, per column."""
+  from scipy import stats
+
+  a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+  va, vb = a.var(0, ddof=1) / a.shape[0], b.var(0, ddof=1) / b.shape[0]
+  se = np.sqrt(va + vb)
+  dof = np.where(se > 0, (va + vb) ** 2 / np.maximum(
+      va**2 / (a.shape[0] - 1) + vb**2 / (b.shape[0] - 1), 1e-300), 1.0)
+  half = stats.t.ppf(0.5 + level / 2, dof) * se
+  d = a.mean(0) - b.mean(0)
+  return d, d - half, d + half
+
+
+def labels_to_reach(labels: np.ndarray, curve: np.ndarray, target: float) -> int | None:
+  """The first checkpoint's label count at which ``curve`` >= ``target``; None if never."""
+  hit = np.nonzero(np.asarray(curve) >= target)[0]
+  return int(np.asarray(labels)[hit[0]]) if len(hit) else None
+
+
+# ---------------------------------------------------------------------------------------------
+# point_nav: the reward landscape
+
+
+def grid_inputs(env, n: int = 61) -> tuple[np.ndarray, jax.Array]:
+  """A square grid over point_nav's box: coordinates [n] and reward inputs [n * n, D] with a
+  zero action (the reward is r_hat(o, a); the landscape shows it at a = 0)."""
+  half = env.unwrapped.box_size / 2
+  g = np.linspace(-half, half, n)
+  xy = np.stack(np.meshgrid(g, g, indexing="xy"), -1).reshape(-1, 2)
+  x = np.concatenate([xy, np.zeros((xy.shape[0], env.action_size))], -1)
+  return g, jnp.asarray(x, jnp.float32)
+
+
+def landscape(reward_model, params, x: jax.Array, key: jax.Array, num_samples: int = 32,
+              model: str = "bnn") -> tuple[np.ndarray, np.ndarray]:
+  """The seed's Figure 3 normalisation: each posterior sample's reward over the grid is scaled to
+  mean 0 and std 1 over the grid ("to consolidate the different reward scales"), then the mean
+  and std over samples are taken. Returns (mean, std), [n * n] each."""
+  r = reward_model.predict(params, x, key, num_samples if model == "bnn" else None)
+  r = (r - r.mean(-1, keepdims=True)) / (r.std(-1, keepdims=True) + 1e-8)
+  return np.asarray(r.mean(0)), np.asarray(r.std(0))
+
+
+def plt():
+  """matplotlib's pyplot with the Agg backend, or None where matplotlib is not installed (the GPU
+  image lacks it: the scripts then write JSON, and ``--replot`` draws the PNGs elsewhere)."""
+  try:
+    import matplotlib
+  except ImportError:
+    return None
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as pyplot
+
+  return pyplot

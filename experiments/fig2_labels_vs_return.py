@@ -1,0 +1,251 @@
+"""The seed's Figure 2: true return against labels used, per query scheme, with the true-reward
+PPO curve as the ceiling, and the table of labels needed to reach 50% / 90% of it.
+
+    python experiments/fig2_labels_vs_return.py [--envs point_nav pendulum ...]
+        [--schemes infogain bald random ensemble] [--seeds 5] [--scale 1.0] [--out DIR]
+
+For every env: the true-reward PPO run (same env steps, same cycles, vmapped seeds), then every
+scheme's preference loop (``Cycle.run_seeds``, S seeds in one program). Between jitted chunks of
+cycles the policy's mode is evaluated on the true reward (``infomax.rl.evaluate``, fresh
+environments, one episode); the label count at each checkpoint is the loop's ``queries``. The
+per-seed curves go to ``DIR/fig2.json`` after every run, so a killed run keeps what finished and
+a rerun with the same arguments skips it. ``DIR/fig2.png`` (mean with 95% Student-t intervals
+over seeds) and ``DIR/table.md`` are redrawn after every env; ``--replot`` redraws them from the
+JSON alone (e.g. here, from a GPU run's JSON, where the GPU image has no matplotlib).
+
+Normalised return: (R - R_init) / (R_ppo - R_init), with R_init the mean return of the initial,
+untrained policies (cycle 0 of every run, all seeds) and R_ppo the true-reward PPO final return
+(mean over seeds). "Labels to 50% / 90%" is the first checkpoint at which the scheme's mean
+normalised return reaches that fraction.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import common  # noqa: E402
+
+
+def parse_query(items: list[str]) -> dict:
+  out = {}
+  for item in items:
+    k, _, v = item.partition("=")
+    if not v:
+      raise SystemExit(f"--query {item!r}: expected KEY=VALUE (a QueryConfig field)")
+    for cast in (int, float):
+      try:
+        v = cast(v)
+        break
+      except ValueError:
+        pass
+    else:
+      v = {"true": True, "false": False, "none": None}.get(v.lower(), v)
+    out[k] = v
+  return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+  p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  a = p.add_argument
+  a("--envs", nargs="+", default=list(common.ENVS), choices=common.ENVS)
+  a("--schemes", nargs="+", default=list(common.SCHEMES), choices=common.SCHEMES)
+  a("--seeds", type=int, default=5, help="seeds per scheme, vmapped (default: %(default)s)")
+  a("--seed", type=int, default=0, help="first seed (default: %(default)s)")
+  a("--scale", type=float, default=1.0,
+    help="multiplier on the presets' cycles and label budgets, e.g. 0.25 on a CPU "
+         "(default: %(default)s)")
+  a("--num-envs", type=int, default=None, help="parallel environments (default: the preset's)")
+  a("--candidates", type=int, default=None, help="segments per round (default: the preset's)")
+  a("--query", nargs="*", default=[], metavar="KEY=VALUE",
+    help="QueryConfig overrides for every scheme, e.g. chunk_size=1 (fastest on a CPU)")
+  a("--eval-envs", type=int, default=16, help="episodes per evaluation (default: %(default)s)")
+  a("--eval-points", type=int, default=12,
+    help="evaluations per run, about (default: %(default)s)")
+  a("--backend", default="mjx", help="Brax backend of the MuJoCo envs (default: %(default)s)")
+  a("--no-ppo", action="store_true", help="skip the true-reward ceiling")
+  a("--out", default="experiments/results/fig2", help="output folder (default: %(default)s)")
+  a("--replot", action="store_true", help="only redraw the PNG and table from DIR/fig2.json")
+  return p
+
+
+# ---------------------------------------------------------------------------------------------
+# Table and plot (from the JSON alone)
+
+
+def _fmt(v):
+  return "-" if v is None else f"{v}"
+
+
+def env_summary(env_res: dict) -> dict:
+  """Normalisation, labels to 50/90 %, and the goal checks of one env's results."""
+  runs = env_res.get("schemes", {})
+  inits = [np.asarray(r["returns"])[:, 0] for r in runs.values()]
+  if "ppo" in env_res:
+    inits.append(np.asarray(env_res["ppo"]["returns"])[:, 0])
+  r_init = float(np.mean(np.concatenate(inits))) if inits else float("nan")
+  r_ppo = float(np.asarray(env_res["ppo"]["returns"])[:, -1].mean()) if "ppo" in env_res else None
+  out = {"r_init": r_init, "r_ppo": r_ppo, "schemes": {}}
+  for name, r in runs.items():
+    ret = np.asarray(r["returns"])
+    mean, lo, hi = common.t_interval(ret)
+    row = {"final_mean": float(mean[-1]), "final_lo": float(lo[-1]), "final_hi": float(hi[-1]),
+           "budget": r["labels"][-1]}
+    if r_ppo is not None and r_ppo != r_init:
+      norm = (mean - r_init) / (r_ppo - r_init)
+      row["final_norm"] = float(norm[-1])
+      row["labels_50"] = common.labels_to_reach(r["labels"], norm, 0.5)
+      row["labels_90"] = common.labels_to_reach(r["labels"], norm, 0.9)
+    out["schemes"][name] = row
+  if "infogain" in runs and "random" in runs:
+    ig, rnd = np.asarray(runs["infogain"]["returns"]), np.asarray(runs["random"]["returns"])
+    d, dlo, dhi = common.welch_diff(ig, rnd)
+    labels = runs["infogain"]["labels"]
+    budgets = [i for i in range(1, len(labels))]  # checkpoint 0 is before any label
+    rnd_final = float(rnd[:, -1].mean())
+    need = common.labels_to_reach(labels, ig.mean(0), rnd_final)
+    out["goal"] = {
+        "budgets": len(budgets),
+        "ig_mean_ge_random": int(sum(d[i] >= 0 for i in budgets)),
+        "ig_significantly_worse": int(sum(dhi[i] < 0 for i in budgets)),
+        "ig_significantly_better": int(sum(dlo[i] > 0 for i in budgets)),
+        "labels_ig_to_random_final": need, "random_budget": labels[-1],
+        "half_budget_holds": need is not None and need <= labels[-1] / 2,
+        "diff": d.tolist(), "diff_lo": dlo.tolist(), "diff_hi": dhi.tolist()}
+  return out
+
+
+def table_markdown(results: dict) -> str:
+  lines = ["Normalised return = (R - R_init) / (R_ppo - R_init): R_init the initial (untrained) "
+           "policy's true return, R_ppo the true-reward PPO final return (same env steps); "
+           "labels to 50% / 90%: first checkpoint whose mean over seeds reaches it ('-': not "
+           "reached). Returns: the policy's mode, mean over seeds with a 95% t interval.", "",
+           "| env | scheme | seeds | labels | final return (95% CI) | normalised | labels to 50% "
+           "| labels to 90% |", "|---|---|---|---|---|---|---|---|"]
+  goals = []
+  for env, env_res in results["envs"].items():
+    s = env_summary(env_res)
+    if s["r_ppo"] is not None:
+      n_ppo = len(env_res["ppo"]["returns"])
+      lines.append(f"| {env} | true-reward PPO | {n_ppo} | - | {s['r_ppo']:.2f} | 1 | - | - |")
+    for name, row in s["schemes"].items():
+      seeds = len(env_res["schemes"][name]["returns"])
+      norm = f"{row['final_norm']:.2f}" if "final_norm" in row else "-"
+      lines.append(f"| {env} | {name} | {seeds} | {row['budget']} | {row['final_mean']:.2f} "
+                   f"({row['final_lo']:.2f}, {row['final_hi']:.2f}) | {norm} | "
+                   f"{_fmt(row.get('labels_50'))} | {_fmt(row.get('labels_90'))} |")
+    lines.append(f"| {env} | (initial policy) | | 0 | {s['r_init']:.2f} | 0 | | |")
+    if "goal" in s:
+      g = s["goal"]
+      goals.append(f"| {env} | {g['ig_mean_ge_random']}/{g['budgets']} | "
+                   f"{g['ig_significantly_worse']} | {g['ig_significantly_better']} | "
+                   f"{_fmt(g['labels_ig_to_random_final'])} of {g['random_budget']} | "
+                   f"{'yes' if g['half_budget_holds'] else 'no'} |")
+  if goals:
+    lines += ["", "Goal checks, infogain against random at each checkpoint after the first label "
+              "(Welch 95% interval of the difference of means):", "",
+              "| env | budgets with IG mean >= random | IG significantly worse | IG significantly "
+              "better | labels IG needs for random's final return | <= half of random's? |",
+              "|---|---|---|---|---|---|"] + goals
+  return "\n".join(lines) + "\n"
+
+
+_COLORS = {"infogain": "C0", "bald": "C1", "random": "C2", "ensemble": "C3"}
+
+
+def plot(results: dict, path: str) -> bool:
+  plt = common.plt()
+  if plt is None:
+    return False
+  envs = list(results["envs"])
+  fig, axes = plt.subplots(1, len(envs), figsize=(4.6 * len(envs), 3.8), squeeze=False)
+  for ax, env in zip(axes[0], envs):
+    env_res = results["envs"][env]
+    for name, r in env_res.get("schemes", {}).items():
+      mean, lo, hi = common.t_interval(np.asarray(r["returns"]))
+      c = _COLORS.get(name.split("@")[0])
+      ax.plot(r["labels"], mean, marker="o", ms=3, color=c,
+              label=f"{name} ({len(r['returns'])} seeds)")
+      ax.fill_between(r["labels"], lo, hi, color=c, alpha=0.2)
+    if "ppo" in env_res:
+      p = env_res["ppo"]
+      mean, lo, hi = common.t_interval(np.asarray(p["returns"]))
+      ax.plot(p["labels"], mean, "k--", lw=1.2, label="true-reward PPO (same env steps)")
+      ax.fill_between(p["labels"], lo, hi, color="k", alpha=0.08)
+    ax.set_title(env)
+    ax.set_xlabel("labels used (PPO: at the same env steps)")
+    ax.set_ylabel("true return (policy mode)")
+    ax.grid(alpha=0.3)
+  axes[0][0].legend(fontsize=7, loc="lower right")
+  fig.suptitle("True return against labels used: mean over seeds, 95% t intervals", fontsize=10)
+  fig.tight_layout()
+  fig.savefig(path, dpi=120)
+  plt.close(fig)
+  return True
+
+
+def write_outputs(results: dict, out: str) -> None:
+  with open(os.path.join(out, "table.md"), "w") as f:
+    f.write(table_markdown(results))
+  drew = plot(results, os.path.join(out, "fig2.png"))
+  common.log(f"wrote {out}/table.md" + (" and fig2.png" if drew else " (no matplotlib: no PNG)"))
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def main(argv=None) -> int:
+  args = build_parser().parse_args(argv)
+  os.makedirs(args.out, exist_ok=True)
+  path = os.path.join(args.out, "fig2.json")
+  results = {"envs": {}}
+  if os.path.exists(path):
+    import json
+
+    with open(path) as f:
+      results = json.load(f)
+  if args.replot:
+    write_outputs(results, args.out)
+    print(table_markdown(results))
+    return 0
+  results["versions"] = common.versions()
+  results.setdefault("commands", []).append(" ".join(sys.argv))
+  query = parse_query(args.query)
+  for env in args.envs:
+    env_res = results["envs"].setdefault(env, {"schemes": {}})
+    todo = ([] if args.no_ppo else [("ppo", "random", True)]) + [(s, s, False) for s in args.schemes]
+    for name, scheme, true_reward in todo:
+      spec = common.RunSpec(env=env, scheme=scheme, scale=args.scale, num_envs=args.num_envs,
+                            candidates=args.candidates, eval_points=args.eval_points,
+                            query=query, backend=args.backend)
+      built = common.Built(spec, true_reward=true_reward)
+      record = built.record()
+      old = env_res.get("ppo") if true_reward else env_res["schemes"].get(name)
+      if old is not None and old.get("config") == record and len(old["returns"]) == args.seeds \
+          and old.get("seed") == args.seed:
+        common.log(f"{env} {name}: done already in {path}, skipped")
+        continue
+      common.log(f"{env} {name}: {built.cycles} cycles x {built.steps_per_cycle} env steps, "
+                 f"{0 if true_reward else built.loop.label_budget} labels, {args.seeds} seeds, "
+                 f"chunks of {built.chunk}")
+      res = common.run_curve(built, args.seed, args.seeds, args.eval_envs, f"{env} {name}")
+      res.update(config=record, seed=args.seed)
+      if true_reward:
+        env_res["ppo"] = res
+      else:
+        env_res["schemes"][name] = res
+      common.save_json(path, results)
+      common.log(f"{env} {name}: {res['wall_s']}s (first chunk incl. compile "
+                 f"{res['first_chunk_s']}s), saved {path}")
+    write_outputs(results, args.out)
+  print(table_markdown(results), flush=True)
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
