@@ -125,6 +125,7 @@ def run_brax(p, num_envs, timesteps, backend, seed, env, *, num_evals=5, num_eva
     ev[det] = float(jnp.mean(jax.jit(lambda k: evaluate(env, lambda o, kk: pol(o, kk)[0], k, 128))(
         k_eval)["episode_return"]))
   return dict(env_steps=timesteps, sps=epoch_sps[-1] if epoch_sps else float("nan"),
+              epoch_sps=epoch_sps,
               walltime_s=times[-1] - times[0], brax_eval=brax_metrics.get("eval/episode_reward"),
               eval_det=ev[True], eval_stoch=ev[False])
 
