@@ -1,4 +1,11 @@
-"""Saving and restoring a run's full state with orbax-checkpoint (atomic, newest kept)."""
+"""Saving and restoring a run's full state with orbax-checkpoint (atomic, newest kept).
+
+Leaves may be global arrays sharded over several devices and processes (``infomax.sharding``):
+with several processes every process calls ``save`` / ``restore`` on one shared folder, each
+writes and reads its own shards, and orbax's primary process (0) writes the metadata and
+commits. A checkpoint does not record the mesh: ``restore`` lays the arrays out as the abstract
+tree's shardings say, so a run may continue on another number of devices.
+"""
 
 from __future__ import annotations
 
@@ -43,6 +50,9 @@ def latest_step(directory: str) -> int | None:
 
 def restore(directory: str, abstract_tree: Any, step: int | None = None) -> tuple[int, Any]:
   """Restores checkpoint ``step`` (default: the newest) into the structure of ``abstract_tree``.
+
+  Leaves of ``abstract_tree`` that carry a sharding (``jax.eval_shape`` of a sharded init) come
+  back as global arrays laid out so; zero-size leaves come back as numpy zeros.
 
   Raises:
     FileNotFoundError: if ``directory`` holds no checkpoint.

@@ -11,7 +11,10 @@ orbax checkpoints of the full state (every ``--checkpoint-every`` chunks, atomic
 the configuration it was started with; a killed and resumed run ends bit-identical to an
 uninterrupted one (on the same machine). SIGTERM saves a checkpoint after the current chunk, then
 exits. A NaN or Inf in the parameters or losses stops the run with a message and leaves the last
-good checkpoint as it was. This module is the only place in infomax that does I/O.
+good checkpoint as it was. The run is one program sharded over ``--devices`` (default: all;
+environments and candidate pairs split over them, ``--seed-devices`` of them along the seeds)
+and, with ``--coordinator``, over several processes (``jax.distributed``; see README). This
+module is the only place in infomax that does I/O.
 """
 
 from __future__ import annotations
@@ -104,6 +107,20 @@ def build_parser() -> argparse.ArgumentParser:
   a("--resume", default=None, metavar="DIR",
     help="continue the run in DIR from its newest checkpoint, with its saved configuration")
   a("--no-progress", action="store_true", help="no progress bar")
+  d = p.add_argument_group("devices and hosts (not saved: a run may resume on other devices)")
+  d.add_argument("--devices", type=_positive_int, default=None,
+                 help="devices to shard the run over: environments, candidate pairs and seeds "
+                      "(default: all, of every process)")
+  d.add_argument("--seed-devices", type=_positive_int, default=1,
+                 help="of those, devices along the seeds axis; --seeds must be a multiple "
+                      "(default: %(default)s, environments over all devices)")
+  d.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                 help="multi-host: process 0's address, for jax.distributed.initialize; 'auto' "
+                      "detects it on SLURM, Open MPI or TPU (default: one process)")
+  d.add_argument("--num-processes", type=_positive_int, default=None,
+                 help="multi-host: number of processes (default: detected)")
+  d.add_argument("--process-id", type=int, default=None,
+                 help="multi-host: this process's index, 0 .. N-1 (default: detected)")
   return p
 
 
@@ -178,7 +195,9 @@ def _finite(tree) -> bool:
   import jax
   import numpy as np
 
-  leaves = [np.asarray(x) for x in jax.tree.leaves(tree)]
+  from infomax.sharding import to_host
+
+  leaves = jax.tree.leaves(to_host(tree))
   return all(np.isfinite(x).all() for x in leaves if np.issubdtype(x.dtype, np.floating))
 
 
@@ -260,6 +279,12 @@ def main(argv=None) -> int:
     args.no_progress = no_progress
     out_dir = args.resume
 
+  if args.coordinator or args.num_processes or args.process_id is not None:
+    import jax  # Before anything touches a jax backend.
+
+    address = None if args.coordinator in (None, "auto") else args.coordinator
+    jax.distributed.initialize(address, args.num_processes, args.process_id)
+
   try:
     setup = _Setup(args)
   except ValueError as e:
@@ -270,16 +295,26 @@ def main(argv=None) -> int:
   import numpy as np
   from tqdm import tqdm
 
-  from infomax import checkpoint
+  from infomax import checkpoint, sharding
   from infomax.rl import evaluate
 
   program, rl = setup.program, setup.rl
+  try:
+    mesh = sharding.make_mesh(args.devices, args.seed_devices)
+    sharded = sharding.shard(program, mesh)
+    if args.seeds % args.seed_devices:
+      raise sharding.divisibility_error("seeds", args.seeds, args.seed_devices, sharding.SEEDS)
+  except ValueError as e:
+    return _fail(str(e))
+  # Several processes run the same program; process 0 alone writes files and reports.
+  main_process = jax.process_index() == 0
+  if main_process:
+    print(f"mesh: {sharding.describe(mesh)}", flush=True)
   total = rl.num_iterations
   chunk = args.chunk or max(1, total // 20)
   keys = jnp.stack([jax.random.PRNGKey(args.seed + i) for i in range(args.seeds)])
   k_init, k_train, k_eval = (jnp.stack(k) for k in zip(*[jax.random.split(k, 3) for k in keys]))
-  vinit = jax.jit(jax.vmap(program.init))
-  vrun = jax.jit(program.run_seeds)
+  vinit, vrun = sharded.init_seeds, sharded.run_seeds
   cycle_keys = jax.jit(lambda k, start, n: jax.vmap(
       lambda kk: jax.vmap(lambda c: jax.random.fold_in(kk, c))(start + jnp.arange(n)))(k),
       static_argnums=2)
@@ -296,30 +331,35 @@ def main(argv=None) -> int:
     state = vinit(k_init)
   if out_dir:
     os.makedirs(out_dir, exist_ok=True)
-    if not args.resume:
+    if not args.resume and main_process:
       with open(os.path.join(out_dir, "config.json"), "w") as f:
-        json.dump(setup.record(args), f, indent=1, default=str)
+        json.dump({**setup.record(args), "mesh": sharding.describe(mesh)}, f, indent=1,
+                  default=str)
   metrics_path = os.path.join(out_dir, "metrics.jsonl") if out_dir else None
   rows = []
-  if metrics_path and args.resume and os.path.exists(metrics_path):
+  if metrics_path and args.resume and main_process and os.path.exists(metrics_path):
     # Keep only the cycles the checkpoint covers: later ones are recomputed identically.
     with open(metrics_path) as f:
       rows = [r for r in map(json.loads, f) if r["cycle"] <= done]
     with open(metrics_path, "w") as f:
       f.writelines(json.dumps(r) + "\n" for r in rows)
-  metrics_file = open(metrics_path, "a") if metrics_path else None
+  metrics_file = open(metrics_path, "a") if metrics_path and main_process else None
 
   stop = {"signal": None}
   previous = signal.signal(signal.SIGTERM, lambda signum, frame: stop.update(signal=signum))
   mode = "true reward" if args.true_reward else f"{args.query}/{args.teacher}"
-  bar = tqdm(total=total, initial=done, unit="cycle", disable=args.no_progress,
-             dynamic_ncols=True, desc=f"{args.env} {mode}")
+  bar = tqdm(total=total, initial=done, unit="cycle", dynamic_ncols=True,
+             disable=args.no_progress or not main_process, desc=f"{args.env} {mode}")
   t_start = time.perf_counter()
   chunks_since_save = 0
   try:
     while done < total:
       n = min(chunk, total - done)
-      new_state, m = vrun(state, cycle_keys(k_train, done, n))
+      try:
+        new_state, m = vrun(state, cycle_keys(k_train, done, n))
+      except ValueError as e:  # Raised while tracing: sizes the mesh cannot split.
+        bar.close()
+        return _fail(str(e))
       m = jax.tree.map(np.asarray, m)
       bad = [k for k in ("value_loss", "policy_loss") if k in m and not np.isfinite(m[k]).all()]
       if bad or not _finite((new_state.policy.params, getattr(new_state, "reward", None))):
@@ -371,6 +411,9 @@ def main(argv=None) -> int:
       metrics_file.close()
   bar.close()
   wall = time.perf_counter() - t_start
+  state = sharding.to_host(state)  # The whole state in every process (a collective).
+  if not main_process:
+    return 0
 
   opt = setup.optimizer
   ev = jax.jit(jax.vmap(lambda s, k: evaluate(setup.env, lambda o, kk: opt.mode(s.policy, o), k,

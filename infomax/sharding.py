@@ -52,12 +52,15 @@ def _multiples(value: int, n: int) -> str:
   return f"{lo} or {hi}" if lo else f"{hi}"
 
 
-def divisibility_error(name: str, value: int, devices: int, axis: str = BATCH) -> ValueError:
-  """The error for a size ``value`` that the ``devices`` of mesh axis ``axis`` cannot split."""
-  return ValueError(
-      f"{name}={value} is invalid on {devices} devices: the mesh's {axis!r} axis shards it, so "
-      f"it must be a multiple of {devices}; allowed: e.g. {_multiples(value, devices)} (or "
-      f"fewer devices: --devices / make_mesh)")
+def divisibility_error(name: str, value: int, devices: int, axis: str = BATCH,
+                       allowed: str | None = None) -> ValueError:
+  """The error for a size ``value`` that the ``devices`` of mesh axis ``axis`` cannot split.
+
+  ``allowed`` replaces the default advice (a multiple of ``devices``, e.g. the nearest two).
+  """
+  allowed = allowed or f"a multiple of {devices}, e.g. {_multiples(value, devices)}"
+  return ValueError(f"{name}={value} is invalid on {devices} devices (the mesh's {axis!r} axis "
+                    f"shards it); allowed: {allowed}, or fewer devices")
 
 
 def make_mesh(num_devices: int | None = None, seed_devices: int = 1) -> Mesh:
@@ -109,7 +112,7 @@ def batch_devices() -> int:
   return _batch_devices_in_context() or 1
 
 
-def constrain(tree: Any, axis: int, name: str) -> Any:
+def constrain(tree: Any, axis: int, name: str, allowed: str | None = None) -> Any:
   """Shards dimension ``axis`` of every leaf of ``tree`` over the ``batch`` mesh axis.
 
   Called while tracing; without a mesh (plain ``jax.jit``) it returns ``tree`` unchanged. Leaves
@@ -119,6 +122,8 @@ def constrain(tree: Any, axis: int, name: str) -> Any:
     tree: arrays whose dimension ``axis`` is a batch of environments or pairs.
     axis: the batch dimension, static.
     name: what that dimension counts, for the error message.
+    allowed: the error's advice, formatted with ``n``, the batch devices (default: a multiple
+      of n).
 
   Raises:
     ValueError: if the dimension is not a multiple of the ``batch`` devices.
@@ -132,7 +137,8 @@ def constrain(tree: Any, axis: int, name: str) -> Any:
     if x.ndim <= axis:
       return x
     if x.shape[axis] % n:
-      raise divisibility_error(name, x.shape[axis], n)
+      raise divisibility_error(name, x.shape[axis], n,
+                               allowed=allowed.format(n=n) if allowed else None)
     return jax.lax.with_sharding_constraint(x, spec)
 
   return jax.tree.map(leaf, tree)

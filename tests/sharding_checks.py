@@ -134,13 +134,13 @@ def check_indivisible_shapes_name_the_value():
   mesh = sharding.make_mesh(4)
   env, rl, ppo = _setup(num_envs=6, num_minibatches=2)
   trainer = make_trainer(env, rl, ppo)
-  _raises(lambda: sharding.shard(trainer, mesh), "num_envs=6", "4 devices", "multiple of 4",
-          "4 or 8")
+  _raises(lambda: sharding.shard(trainer, mesh), "num_envs=6 is invalid on 4 devices",
+          "multiple of 4, e.g. 4 or 8")
   # 8 envs in 4 minibatches: 2 per minibatch, on 4 devices (a trace-time check).
   env, rl, ppo = _setup(num_envs=8, num_minibatches=4)
   prog = sharding.shard(make_trainer(env, rl, ppo), mesh)
   _raises(lambda: prog.run(prog.init(jax.random.PRNGKey(0)), _keys(1, 1)),
-          "num_envs / num_minibatches", "=2", "multiple of 4")
+          "environments per minibatch", "=2", "num_envs a multiple of 4 minibatches x 4 devices")
   env, rl, ppo = _setup()
   prog = sharding.shard(make_trainer(env, rl, ppo), sharding.make_mesh(4, seed_devices=2))
   _raises(lambda: prog.init_seeds(_keys(0, 3)), "seeds=3", "'seeds' axis", "2 or 4")

@@ -58,4 +58,5 @@ def test_mesh_sizes_name_the_value():
   with pytest.raises(ValueError, match=rf"devices={n + 1} is invalid; allowed: 1 <= value <= {n}"):
     sharding.make_mesh(n + 1)
   err = sharding.divisibility_error("num_envs", 6, 4)
-  assert "num_envs=6" in str(err) and "multiple of 4" in str(err) and "4 or 8" in str(err)
+  assert str(err) == ("num_envs=6 is invalid on 4 devices (the mesh's 'batch' axis shards it); "
+                      "allowed: a multiple of 4, e.g. 4 or 8, or fewer devices")

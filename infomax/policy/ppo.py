@@ -84,8 +84,9 @@ def shuffled_minibatches(tree, key: PRNGKey, num_minibatches: int):
     x = x.reshape(x.shape[:1] + (num_minibatches, b // num_minibatches) + x.shape[2:])
     return jnp.swapaxes(x, 0, 1)
 
-  return sharding.constrain(jax.tree.map(split, tree), 2,
-                            "environments per minibatch (num_envs / num_minibatches)")
+  return sharding.constrain(
+      jax.tree.map(split, tree), 2, "environments per minibatch (num_envs / minibatches)",
+      allowed=f"num_envs a multiple of {num_minibatches} minibatches x {{n}} devices")
 
 
 def make_ppo(observation_size: int, action_size: int, num_envs: int,
