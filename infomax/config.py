@@ -281,6 +281,11 @@ class QueryConfig:
   """Upper bound of psi = log nu."""
   tie_fit_steps: int = 20
   """Newton steps of the tie model's maximum-likelihood fit."""
+  segment_reuse_penalty: float = 1.0
+  """Batch diversity of the top t: 1 (default) takes the t best pairs, as the seed does; below 1,
+  a greedy pick multiplies a pair's score by this factor for every chosen pair it shares a
+  segment with (0: reuse a segment only when no fresh pair is left;
+  ``candidates.select_diverse``)."""
 
   def __post_init__(self):
     _check(self.scheme in QUERY_SCHEMES, "scheme", self.scheme, ", ".join(QUERY_SCHEMES))
@@ -298,6 +303,8 @@ class QueryConfig:
            f"at most the {self.pairs_per_round} candidate pairs per round")
     _check(self.log_tie_min < self.log_tie_max, "log_tie_min", self.log_tie_min,
            f"a number < log_tie_max = {self.log_tie_max}")
+    _check(0 <= self.segment_reuse_penalty <= 1, "segment_reuse_penalty",
+           self.segment_reuse_penalty, "0 <= value <= 1")
 
   @property
   def pairs_per_round(self) -> int:

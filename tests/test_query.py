@@ -17,7 +17,8 @@ from infomax.query import (bald, cut_segments, ensemble_disagreement, fit_label_
                            label_outcomes, make_query_selector,
                            outcome_log_probs, outcome_scores, pair_indices, perturb,
                            posterior_noise,
-                           random_scores, return_differences, second_order_kl, select_top,
+                           random_scores, return_differences, second_order_kl, select_diverse,
+                           select_top,
                            tie_log_likelihood, unrank_pairs)
 from infomax.query import mutual_information as MUTUAL_INFORMATION
 from infomax.reward import (LEFT, RIGHT, TIE, Dense, MeanField, add, bnn, init_buffer,
@@ -415,6 +416,30 @@ def test_select_top_known_answer():
   index, valid = jax.jit(select_top, static_argnums=2)(scores, pairs, 3)
   np.testing.assert_array_equal(index[:2], [1, 3])
   np.testing.assert_array_equal(valid, [True, True, False])
+
+
+def test_select_diverse_known_answers_and_penalty_one_is_top():
+  pairs = jnp.array([[0, 1], [0, 2], [2, 3], [1, 3]])
+  scores = jnp.array([1.0, 0.9, 0.5, 0.4])
+  pick = jax.jit(select_diverse, static_argnums=(2, 3))
+  # After (0, 1): (0, 2) shares segment 0 and (1, 3) segment 1. Penalty 0.5: 0.45 and 0.2
+  # against 0.5 for the fresh (2, 3), which wins; then (0, 2) shares 0 and 2: 0.9 * 0.25 = 0.225
+  # against (1, 3) sharing 1 and 3: 0.4 * 0.25 = 0.1.
+  index, valid = pick(scores, pairs, 3, 4, 0.5)
+  np.testing.assert_array_equal(index, [0, 2, 1])
+  assert bool(valid.all())
+  # Penalty 0.6: (0, 2) at 0.54 beats (2, 3) at 0.5, as plain top-t would take it.
+  np.testing.assert_array_equal(pick(scores, pairs, 2, 4, 0.6)[0], [0, 1])
+  # Penalty 1 is select_top, also on random scores with repeats, self-pairs and padding.
+  k1, k2 = jax.random.split(jax.random.PRNGKey(0))
+  pairs = jax.random.randint(k1, (40, 2), 0, 6)
+  scores = jax.random.uniform(k2, (40,))
+  top = select_top(scores, pairs, 12)
+  div = pick(scores, pairs, 12, 6, 1.0)
+  np.testing.assert_array_equal(div[1], top[1])
+  np.testing.assert_array_equal(np.asarray(div[0])[np.asarray(div[1])],
+                                np.asarray(top[0])[np.asarray(top[1])])
+  assert pick._cache_size() == 3
 
 
 def _rollout(t, b, done):

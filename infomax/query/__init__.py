@@ -9,7 +9,8 @@
 - ``label_model``: the three-outcome label model p_psi(mu | sigma^1, sigma^2), Davidson ties on
   the posterior predictive, psi fitted by maximum likelihood.
 - ``posterior``: the S posterior samples every scorer shares (one noise draw per call).
-- ``candidates``: segments cut from rollouts, their pairs, top-t selection without repeats.
+- ``candidates``: segments cut from rollouts, their pairs, top-t selection without repeats
+  (or greedy, discounting pairs that reuse a chosen segment: ``select_diverse``).
 - ``selector``: ``make_query_selector(QueryConfig, RewardConfig) -> QuerySelector``.
 
 Every scorer takes candidate pairs [N, 2, T, D] and works through them in chunks, so memory does
@@ -19,7 +20,8 @@ not grow with N beyond the [N] scores.
 from infomax.query.bald import bald, mutual_information
 from infomax.query.baselines import ensemble_disagreement, random_scores
 from infomax.query.candidates import (Segments, cut_segments, gather_pairs, num_all_pairs,
-                                      pair_indices, select_top, unrank_pairs)
+                                      pair_indices, select_diverse, select_top,
+                                      unrank_pairs)
 from infomax.query.info_gain import (InfoGainTerms, gradient_step_kl, info_gain,
                                      info_gain_reference, info_gain_terms,
                                      info_gain_terms_from_noise, kl_hessian_diag,
@@ -40,5 +42,6 @@ __all__ = [
     "init_label_model", "kl_hessian_diag", "label_outcomes", "make_query_selector",
     "mutual_information", "num_all_pairs", "outcome_log_probs", "outcome_scores", "pair_indices",
     "perturb", "posterior_noise", "predictive_log_probs", "random_scores", "return_difference",
-    "return_differences", "second_order_kl", "select_top", "tie_log_likelihood", "unrank_pairs",
+    "return_differences", "second_order_kl", "select_diverse", "select_top", "tie_log_likelihood",
+    "unrank_pairs",
 ]

@@ -154,12 +154,55 @@ def select_top(scores: jax.Array, pairs: jax.Array, top_t: int) -> tuple[jax.Arr
     ``(index, valid)``: indices into the N candidates, [t] int32, in decreasing score order, and
     [t] bool.
   """
+  top, index = jax.lax.top_k(_competing_scores(scores, pairs), top_t)
+  return index.astype(jnp.int32), top > -jnp.inf
+
+
+def _competing_scores(scores: jax.Array, pairs: jax.Array) -> jax.Array:
+  """``scores`` with -inf for self-pairs, NaNs and all but the best copy of a repeated pair."""
   lo, hi = jnp.minimum(pairs[:, 0], pairs[:, 1]), jnp.maximum(pairs[:, 0], pairs[:, 1])
   pair_key = lo * (jnp.max(hi) + 1) + hi
   s = jnp.where(jnp.isnan(scores) | (lo == hi), -jnp.inf, scores)
   order = jnp.lexsort((-s, pair_key))  # By pair, then best score first.
   sorted_key = pair_key[order]
   repeated = jnp.concatenate([jnp.zeros((1,), bool), sorted_key[1:] == sorted_key[:-1]])
-  s = jnp.where(jnp.zeros_like(repeated).at[order].set(repeated), -jnp.inf, s)
-  top, index = jax.lax.top_k(s, top_t)
-  return index.astype(jnp.int32), top > -jnp.inf
+  return jnp.where(jnp.zeros_like(repeated).at[order].set(repeated), -jnp.inf, s)
+
+
+def select_diverse(scores: jax.Array, pairs: jax.Array, top_t: int, num_segments: int,
+                   reuse_penalty: float) -> tuple[jax.Array, jax.Array]:
+  """Greedy top-t that discounts pairs reusing an already chosen segment.
+
+  The top-t pairs of one round often share a segment (one segment in an uncertain region paired
+  with many others), so their labels overlap. Pick k takes the best pair by
+
+      s_k(i, j) = s(i, j) * penalty ** (n_k(i) + n_k(j)),
+
+  n_k(i) the times segment i is in pairs 1..k-1. penalty = 1 is ``select_top``; 0 allows a
+  segment again only once no fresh pair with a positive score is left. Scores must be >= 0 (all
+  the schemes' are). Pairs are cleaned as in ``select_top`` (no repeats, self-pairs or NaNs).
+
+  Args:
+    scores: [N] float, >= 0.
+    pairs: segment indices [N, 2] int in [0, num_segments).
+    top_t: t <= N, static.
+    num_segments: m, static.
+    reuse_penalty: the factor per reuse, in [0, 1].
+
+  Returns:
+    ``(index, valid)`` as ``select_top``, in the greedy order.
+  """
+  s = _competing_scores(scores, pairs)
+
+  def pick(k, carry):
+    chosen, valid, uses, taken = carry
+    reuse = uses[pairs[:, 0]] + uses[pairs[:, 1]]
+    eff = jnp.where(taken | (s == -jnp.inf), -jnp.inf, s * reuse_penalty ** reuse)
+    i = jnp.argmax(eff).astype(jnp.int32)
+    return (chosen.at[k].set(i), valid.at[k].set(eff[i] > -jnp.inf),
+            uses.at[pairs[i]].add(1.0), taken.at[i].set(True))
+
+  init = (jnp.zeros((top_t,), jnp.int32), jnp.zeros((top_t,), bool),
+          jnp.zeros((num_segments,)), jnp.zeros(s.shape, bool))
+  chosen, valid, _, _ = jax.lax.fori_loop(0, top_t, pick, init)
+  return chosen, valid

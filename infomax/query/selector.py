@@ -129,7 +129,11 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
     segments = candidates.segments
     scores = score(params, label_model, cand.gather_pairs(segments.features, candidates.pairs),
                    key)
-    index, valid = cand.select_top(scores, candidates.pairs, cfg.top_t)
+    if cfg.segment_reuse_penalty < 1:
+      index, valid = cand.select_diverse(scores, candidates.pairs, cfg.top_t,
+                                         cfg.num_candidates, cfg.segment_reuse_penalty)
+    else:
+      index, valid = cand.select_top(scores, candidates.pairs, cfg.top_t)
     chosen = candidates.pairs[index]
     i, j = chosen[:, 0], chosen[:, 1]
     return Query(index=index, pairs=chosen, score=scores[index], valid=valid,
