@@ -295,3 +295,44 @@ def plt():
   import matplotlib.pyplot as pyplot
 
   return pyplot
+
+
+def snapshots_at_labels(built: Built, seed: int, targets: list[int], label: str = "") -> dict:
+  """Runs one seed of the loop a labelling period at a time, until the largest target, and keeps
+  the state at the first round boundary where the labels asked reach each target.
+
+  Returns:
+    ``{target: (labels_asked, cycles_done, CycleState)}`` (unbatched states).
+  """
+  k_init, k_train, _ = seed_keys(seed, 1)
+  state = jax.jit(jax.vmap(built.program.init))(k_init)
+  run = jax.jit(built.program.run_seeds)
+  unbatch = lambda s: jax.tree.map(lambda x: x[0], s)
+  out, done, t0 = {}, 0, time.perf_counter()
+  step = built.loop.label_every
+  for target in sorted(targets):
+    while int(state.queries[0]) < target and done < built.cycles:
+      state, _ = run(state, _cycle_keys(k_train, done, step))
+      done += step
+    out[target] = (int(state.queries[0]), done, unbatch(state))
+    log(f"{label} snapshot for {target} labels: {out[target][0]} labels after {done} cycles, "
+        f"{time.perf_counter() - t0:.0f}s")
+  return out
+
+
+def mode_path(built: Built, policy, key: jax.Array) -> np.ndarray:
+  """point_nav: positions along one episode of the policy's mode from the start, [T + 1, 2]."""
+  env, opt = built.env, built.optimizer
+
+  @jax.jit
+  def path(policy, key):
+    s = env.reset(key[None])
+
+    def step(s, _):
+      ns = env.step(s, opt.mode(policy, s.obs))
+      return ns, ns.obs[0]
+
+    _, obs = jax.lax.scan(step, s, None, length=env.agent_steps_per_episode)
+    return jnp.concatenate([s.obs, obs])
+
+  return np.asarray(path(policy, key))

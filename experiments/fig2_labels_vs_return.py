@@ -69,8 +69,13 @@ def build_parser() -> argparse.ArgumentParser:
     help="evaluations per run, about (default: %(default)s)")
   a("--backend", default="mjx", help="Brax backend of the MuJoCo envs (default: %(default)s)")
   a("--no-ppo", action="store_true", help="skip the true-reward ceiling")
+  a("--tag", default=None,
+    help="store the runs as SCHEME@TAG (a variant, e.g. with --query overrides, drawn dashed)")
   a("--out", default="experiments/results/fig2", help="output folder (default: %(default)s)")
   a("--replot", action="store_true", help="only redraw the PNG and table from DIR/fig2.json")
+  a("--merge", nargs="+", default=[], metavar="DIR",
+    help="with --replot: first merge these folders' fig2.json into DIR's (runs split over "
+         "processes or GPU calls; a later folder's run of the same env and scheme wins)")
   return p
 
 
@@ -102,14 +107,17 @@ def env_summary(env_res: dict) -> dict:
       row["labels_50"] = common.labels_to_reach(r["labels"], norm, 0.5)
       row["labels_90"] = common.labels_to_reach(r["labels"], norm, 0.9)
     out["schemes"][name] = row
-  if "infogain" in runs and "random" in runs:
-    ig, rnd = np.asarray(runs["infogain"]["returns"]), np.asarray(runs["random"]["returns"])
+  out["goal"] = {}
+  for name in [k for k in runs if k.split("@")[0] == "infogain"] if "random" in runs else []:
+    ig, rnd = np.asarray(runs[name]["returns"]), np.asarray(runs["random"]["returns"])
+    if ig.shape[1] != rnd.shape[1]:
+      continue
     d, dlo, dhi = common.welch_diff(ig, rnd)
-    labels = runs["infogain"]["labels"]
+    labels = runs[name]["labels"]
     budgets = [i for i in range(1, len(labels))]  # checkpoint 0 is before any label
     rnd_final = float(rnd[:, -1].mean())
     need = common.labels_to_reach(labels, ig.mean(0), rnd_final)
-    out["goal"] = {
+    out["goal"][name] = {
         "budgets": len(budgets),
         "ig_mean_ge_random": int(sum(d[i] >= 0 for i in budgets)),
         "ig_significantly_worse": int(sum(dhi[i] < 0 for i in budgets)),
@@ -140,18 +148,17 @@ def table_markdown(results: dict) -> str:
                    f"({row['final_lo']:.2f}, {row['final_hi']:.2f}) | {norm} | "
                    f"{_fmt(row.get('labels_50'))} | {_fmt(row.get('labels_90'))} |")
     lines.append(f"| {env} | (initial policy) | | 0 | {s['r_init']:.2f} | 0 | | |")
-    if "goal" in s:
-      g = s["goal"]
-      goals.append(f"| {env} | {g['ig_mean_ge_random']}/{g['budgets']} | "
+    for name, g in s["goal"].items():
+      goals.append(f"| {env} | {name} | {g['ig_mean_ge_random']}/{g['budgets']} | "
                    f"{g['ig_significantly_worse']} | {g['ig_significantly_better']} | "
                    f"{_fmt(g['labels_ig_to_random_final'])} of {g['random_budget']} | "
                    f"{'yes' if g['half_budget_holds'] else 'no'} |")
   if goals:
     lines += ["", "Goal checks, infogain against random at each checkpoint after the first label "
               "(Welch 95% interval of the difference of means):", "",
-              "| env | budgets with IG mean >= random | IG significantly worse | IG significantly "
-              "better | labels IG needs for random's final return | <= half of random's? |",
-              "|---|---|---|---|---|---|"] + goals
+              "| env | variant | budgets with IG mean >= random | IG significantly worse | IG "
+              "significantly better | labels IG needs for random's final return | <= half of "
+              "random's? |", "|---|---|---|---|---|---|---|"] + goals
   return "\n".join(lines) + "\n"
 
 
@@ -169,7 +176,7 @@ def plot(results: dict, path: str) -> bool:
     for name, r in env_res.get("schemes", {}).items():
       mean, lo, hi = common.t_interval(np.asarray(r["returns"]))
       c = _COLORS.get(name.split("@")[0])
-      ax.plot(r["labels"], mean, marker="o", ms=3, color=c,
+      ax.plot(r["labels"], mean, marker="o", ms=3, color=c, ls="--" if "@" in name else "-",
               label=f"{name} ({len(r['returns'])} seeds)")
       ax.fill_between(r["labels"], lo, hi, color=c, alpha=0.2)
     if "ppo" in env_res:
@@ -210,6 +217,21 @@ def main(argv=None) -> int:
     with open(path) as f:
       results = json.load(f)
   if args.replot:
+    if args.merge:
+      import json
+
+      for folder in args.merge:
+        with open(os.path.join(folder, "fig2.json")) as f:
+          other = json.load(f)
+        for env, env_res in other["envs"].items():
+          mine = results["envs"].setdefault(env, {"schemes": {}})
+          mine["schemes"].update(env_res.get("schemes", {}))
+          if "ppo" in env_res:
+            mine["ppo"] = env_res["ppo"]
+        results.setdefault("merged_from", []).append(
+            {"folder": folder, "commands": other.get("commands"), "versions": other.get("versions")})
+        results.setdefault("versions", other.get("versions"))
+      common.save_json(path, results)
     write_outputs(results, args.out)
     print(table_markdown(results))
     return 0
@@ -220,6 +242,7 @@ def main(argv=None) -> int:
     env_res = results["envs"].setdefault(env, {"schemes": {}})
     todo = ([] if args.no_ppo else [("ppo", "random", True)]) + [(s, s, False) for s in args.schemes]
     for name, scheme, true_reward in todo:
+      name = f"{name}@{args.tag}" if args.tag and not true_reward else name
       spec = common.RunSpec(env=env, scheme=scheme, scale=args.scale, num_envs=args.num_envs,
                             candidates=args.candidates, eval_points=args.eval_points,
                             query=query, backend=args.backend)
