@@ -46,7 +46,8 @@ from infomax.rl import make_optimizer, make_trainer
 def _parse():
   p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
   p.add_argument("--num-envs", type=int, nargs="+", default=[32, 2048],
-                 help="environments B (one row per value; the point_nav preset has 32)")
+                 help="environments B, one row per value (the point_nav preset has 32; B / 4 "
+                      "must divide over --devices)")
   p.add_argument("--programs", nargs="+", default=["cycle", "trainer"],
                  choices=["cycle", "trainer"], help="preference cycle and/or true-reward RL")
   p.add_argument("--devices", type=int, default=1, help="devices of the sharded variant's mesh")
@@ -66,8 +67,7 @@ def _parse():
 def _programs(args, num_envs):
   pre = preset("point_nav")
   env = make_env("point_nav", **pre.env_overrides)
-  # Keep the preset's 8 environments per minibatch (32 / 4) as B grows.
-  ppo = dataclasses.replace(pre.ppo, num_minibatches=max(1, num_envs // 8))
+  ppo = pre.ppo  # 4 minibatches of B / 4 environments, 4 epochs: 16 Adam steps per cycle.
   rl = dataclasses.replace(pre.rl, num_envs=num_envs)
   out = {}
   if "cycle" in args.programs:

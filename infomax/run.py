@@ -322,7 +322,7 @@ def main(argv=None) -> int:
   done = 0
   ckpt_dir = os.path.join(out_dir, "checkpoints") if out_dir else None
   if args.resume:
-    abstract = jax.eval_shape(vinit, k_init)
+    abstract = sharded.abstract_state(args.seeds)
     try:
       done, state = checkpoint.restore(ckpt_dir, abstract)
     except FileNotFoundError as e:

@@ -207,7 +207,13 @@ class ShardedProgram(NamedTuple):
     run: ``run(state, keys[K]) -> (state, metrics[K])``.
     init_seeds: ``init_seeds(keys[S]) -> states``, ``vmap(init)``, seeds sharded.
     run_seeds: ``run_seeds(states[S], keys[S, K]) -> (states, metrics[S, K])``.
-    state_sharding: ``state_sharding(seeds: bool)``, the states' ``NamedSharding`` pytree.
+    abstract_state: ``abstract_state(S or None) -> ShapeDtypeStruct`` pytree of the state of S
+      seeds (or of one, without the seeds axis), with its shardings: the target of
+      ``checkpoint.restore``.
+    ask_seeds: ``vmap(Cycle.ask)``, ``(states[S], keys[S]) -> (states, requests[S])`` (None for
+      a Trainer); the requests come back replicated, for the host's teacher.
+    answer_seeds: ``vmap(Cycle.answer)``, ``(states[S], requests[S], answers[S, t], keys[S])
+      -> (states, metrics[S])`` (None for a Trainer).
   """
 
   mesh: Mesh
@@ -216,7 +222,9 @@ class ShardedProgram(NamedTuple):
   run: Callable
   init_seeds: Callable
   run_seeds: Callable
-  state_sharding: Callable[[bool], Any]
+  abstract_state: Callable[[int | None], Any]
+  ask_seeds: Callable | None = None
+  answer_seeds: Callable | None = None
 
 
 def shard(program: Any, mesh: Mesh) -> ShardedProgram:
@@ -270,6 +278,17 @@ def shard(program: Any, mesh: Mesh) -> ShardedProgram:
 
     return call
 
+  ask_seeds = answer_seeds = None
+  if hasattr(program, "ask"):  # A Cycle: its labelling rounds can wait for a host teacher.
+    ask_seeds = compiled(jax.vmap(program.ask), (many, by_seed), (many, replicated), seeds=True)
+    answer_seeds = compiled(jax.vmap(program.answer), (many, replicated, replicated, by_seed),
+                            (many, replicated), seeds=True)
+  def abstract_state(num_seeds: int | None = None):
+    shardings = one if num_seeds is None else many
+    lead = () if num_seeds is None else (num_seeds,)
+    return jax.tree.map(lambda x, s: jax.ShapeDtypeStruct(lead + x.shape, x.dtype, sharding=s),
+                        abstract, shardings)
+
   return ShardedProgram(
       mesh=mesh,
       init=compiled(init, (replicated,), one),
@@ -277,4 +296,5 @@ def shard(program: Any, mesh: Mesh) -> ShardedProgram:
       run=compiled(program.run, (one, replicated), (one, replicated)),
       init_seeds=compiled(jax.vmap(init), (by_seed,), many, seeds=True),
       run_seeds=compiled(program.run_seeds, (many, by_seed), (many, replicated), seeds=True),
-      state_sharding=lambda seeds: many if seeds else one)
+      abstract_state=abstract_state, ask_seeds=ask_seeds,
+      answer_seeds=answer_seeds)

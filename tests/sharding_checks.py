@@ -150,17 +150,25 @@ def check_indivisible_shapes_name_the_value():
 
 def check_checkpoint_round_trip_sharded():
   """orbax save of a 2 x 2-sharded state and restore into the same layout: same values and
-  shardings, and the run continues from the restored state exactly as from the saved one."""
-  _, k_init, _, _, prog = _shared()
+  shardings, and the run continues from the restored state exactly as from the saved one;
+  restored into another mesh (1 x 4) or onto one device: the same values, laid out anew."""
+  cycle, k_init, _, _, prog = _shared()
   states, _ = prog.run_seeds(prog.init_seeds(k_init), _keys(5, 2, 3))
+  other = sharding.shard(cycle, sharding.make_mesh(4)).abstract_state(2)
+  one = sharding.shard(cycle, sharding.make_mesh(1)).abstract_state(2)
   with tempfile.TemporaryDirectory() as tmp:
     checkpoint.save(tmp, 3, states)
-    step, restored = checkpoint.restore(tmp, jax.eval_shape(prog.init_seeds, k_init))
+    step, restored = checkpoint.restore(tmp, prog.abstract_state(2))
+    _, on_1x4 = checkpoint.restore(tmp, other)
+    _, on_one = checkpoint.restore(tmp, one)
   assert step == 3
-  for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(states)):
+  for a, b, c, d, o in zip(*map(jax.tree.leaves, (restored, states, on_1x4, on_one, other))):
     if np.size(b):
       assert a.sharding.is_equivalent_to(b.sharding, b.ndim), (a.sharding, b.sharding)
-    np.testing.assert_array_equal(sharding.to_host(a), sharding.to_host(b))
+      assert c.sharding.is_equivalent_to(o.sharding, b.ndim), (c.sharding, o.sharding)
+      assert len(d.sharding.device_set) == 1
+    for x in (a, c, d):
+      np.testing.assert_array_equal(sharding.to_host(x), sharding.to_host(b))
   keys = _keys(2, 2, 3)
   a = prog.run_seeds(states, keys)
   b = prog.run_seeds(restored, keys)
