@@ -445,11 +445,13 @@ def test_ensemble_spread_smaller_where_labelled_data_were_seen():
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "Known limitation: the mean-field BNN's posterior std does not shrink where labels were "
-    "seen. Its predictive spread is dominated by the unidentified scale of r_hat (std about "
-    "proportional to |mean|), and mean-field VI is mode-seeking, so it is no smaller on the "
-    "labelled half than on the mirror-image unlabelled one (5 of 5 seeds, also after ELBO "
-    "convergence). The bootstrap ensemble passes the same test."))
+    "Known limitation of the mean-field posterior: its predictive std does not shrink where labels "
+    "were seen. Measured 2026-12-12 (seed 1-3, 300 labels, 300-3000 Adam steps, init_std "
+    "0.01-0.2, kl_weight 0.1-1, local reparameterisation): seen/unseen std ratio 0.98-1.18 on the "
+    "raw reward, on the reward centred per sample (the offset is unidentified by preferences) and "
+    "on within-half reward differences, against 0.93-1.10 for the all-box control; a disc of "
+    "labels around the centre gave a ratio-of-ratios of 1.00-1.06. For a nearly linear r_hat a "
+    "mean-field std depends on |x_i| only, which a mirror image keeps. The ensemble passes."))
 def test_bnn_posterior_std_smaller_where_labelled_data_were_seen():
   seen, unseen = _std_seen_unseen("bnn", half_box=True)
   seen_all, unseen_all = _std_seen_unseen("bnn", half_box=False)
