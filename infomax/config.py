@@ -215,6 +215,12 @@ class RewardConfig:
   """ensemble: number of members K."""
   bootstrap: bool = True
   """ensemble: train each member on a Poisson bootstrap resample of the labels."""
+  use_action: bool = True
+  """Whether r_hat sees the action: False zeroes the action part of its input (o, a), so
+  r_hat = r_hat(o), for tasks whose reward depends on the state alone (the seed's point
+  navigation: -||s - g||). On point_nav r_hat(o, a) explained the preferences partly by the move
+  direction, and its peak over positions lay 1.0-1.4 from the goal; r_hat(o) put it 0.1-0.4 from
+  it (2 seeds, 200 labels, 2026-12-12)."""
   policy_reward: str = "sample"
   """Reward handed to RL: sample (one posterior sample per policy update, as the seed does;
   a random member for the ensemble) or mean (the posterior-mean / ensemble-mean prediction)."""

@@ -203,6 +203,12 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
   feature_size = env.observation_size + env.action_size
   reward_model = make_reward_model(reward_cfg, feature_size)
   policy_reward: PolicyReward = make_policy_reward(reward_model, reward_cfg)
+
+  def reward_view(data):
+    """The rollout as the reward model sees it: actions zeroed unless ``reward_cfg.use_action``."""
+    if reward_cfg.use_action:
+      return data
+    return data._replace(action=jnp.zeros_like(data.action))
   selector = make_query_selector(query_cfg, reward_cfg)
   schedule = jnp.asarray(per_round, jnp.int32)
   top_t = query_cfg.top_t
@@ -222,7 +228,7 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
   def pose(state: CycleState, data, keys: _RoundKeys, cycle: jax.Array,
            cycle_metrics: dict) -> LabelRequest:
     n = schedule[cycle // loop.label_every]
-    candidates = selector.propose(data, keys.propose)
+    candidates = selector.propose(reward_view(data), keys.propose)
     query = selector.select(state.reward.params, state.label_model, candidates, keys.select)
     asked = query.valid & (jnp.arange(top_t) < n)
     seg = candidates.segments
@@ -276,8 +282,9 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
   def act(state: CycleState, keys: _CycleKeys, record_qpos: bool = False):
     env_state, data = collect(env, lambda o, k: optimizer.act(state.policy, o, k), state.env,
                               keys.roll, rl.unroll_length, record_qpos=record_qpos)
-    reward, reward_norm = policy_reward.reward(state.reward.params, state.reward_norm, data.obs,
-                                               data.action, keys.reward)
+    seen = reward_view(data)
+    reward, reward_norm = policy_reward.reward(state.reward.params, state.reward_norm, seen.obs,
+                                               seen.action, keys.reward)
     policy, policy_metrics = optimizer.update(state.policy, data._replace(qpos=None), reward,
                                               keys.update)
     state = state._replace(policy=policy, reward_norm=reward_norm, env=env_state)

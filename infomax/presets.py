@@ -53,6 +53,8 @@ _PRESETS = {
                       reward_scaling=0.1, num_minibatches=4, network=_POINT_NET),
         trpo=TRPOConfig(max_kl=0.02, discounting=0.9, reward_scaling=0.1, network=_POINT_NET),
         loop=LoopConfig(num_cycles=120, label_budget=200, label_every=4),
+        # The seed's reward is -||s - g||: r_hat(o), see RewardConfig.use_action.
+        reward=dataclasses.replace(_REWARD, use_action=False),
         query=QueryConfig(segment_length=25, num_candidates=64),
     ),
     "pendulum": Preset(
