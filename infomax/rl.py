@@ -13,7 +13,7 @@ import jax.numpy as jnp
 from brax.envs.base import State
 
 from infomax.config import PPOConfig, RLConfig, TRPOConfig
-from infomax.envs.registry import Env
+from infomax.envs.registry import Env, physics_positions
 from infomax.policy.networks import PolicyOptimizer, PolicyState
 from infomax.policy.ppo import make_ppo
 from infomax.policy.trpo import make_trpo
@@ -80,11 +80,14 @@ def make_trainer(env: Env, cfg: RLConfig, algo_cfg: PPOConfig | TRPOConfig | Non
 
 
 def evaluate(env: Env, policy: Callable[[jax.Array, PRNGKey], jax.Array], key: PRNGKey,
-             num_envs: int) -> dict[str, jax.Array]:
+             num_envs: int, record_qpos: bool = False) -> dict[str, jax.Array]:
   """Runs one full episode in ``num_envs`` fresh environments with ``policy(obs, key) -> action``.
 
   Returns:
-    ``episode_return`` [num_envs] (true return) and ``final_<metric>`` [num_envs] per env metric.
+    ``episode_return`` [num_envs] (true return) and ``final_<metric>`` [num_envs] per env metric;
+    with ``record_qpos`` also ``qpos`` [steps, nq], the physics positions of the first
+    environment before each step, and ``alive`` [steps], 0 from its first episode's end on (for
+    a clip of the policy).
   """
   k_reset, k_act = jax.random.split(key)
   state = env.reset(jax.random.split(k_reset, num_envs))
@@ -93,8 +96,11 @@ def evaluate(env: Env, policy: Callable[[jax.Array, PRNGKey], jax.Array], key: P
     s, alive, ret = carry
     ns = env.step(s, policy(s.obs, k))
     ret = ret + alive * ns.reward
+    out = dict(ns.metrics)
+    if record_qpos:
+      out.update(qpos=physics_positions(s)[0], alive=alive[0])
     # Brax's auto-reset keeps stepping after done; count only the first episode.
-    return (ns, alive * (1 - ns.done), ret), ns.metrics
+    return (ns, alive * (1 - ns.done), ret), out
 
   (final, _, ret), metrics = jax.lax.scan(
       step, (state, jnp.ones(num_envs), jnp.zeros(num_envs)),
@@ -102,5 +108,7 @@ def evaluate(env: Env, policy: Callable[[jax.Array, PRNGKey], jax.Array], key: P
   out = {"episode_return": ret}
   # Metrics after the last step of the time limit (for tasks without early termination this is
   # the episode's final state).
+  if record_qpos:
+    out.update(qpos=metrics.pop("qpos"), alive=metrics.pop("alive"))
   out.update({f"final_{k}": v[-1] for k, v in metrics.items()})
   return out

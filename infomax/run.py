@@ -15,6 +15,13 @@ good checkpoint as it was. The run is one program sharded over ``--devices`` (de
 environments and candidate pairs split over them, ``--seed-devices`` of them along the seeds)
 and, with ``--coordinator``, over several processes (``jax.distributed``; see README). This
 module is the only place in infomax that does I/O.
+
+``--teacher human`` asks a person instead of a synthetic teacher: every labelling round stops
+the compiled cycle (``Cycle.ask``), publishes the chosen pairs as looping clips on a local web
+page (the URL with its access token is printed), waits for the answers (``--label-timeout``;
+then it saves and stops) and resumes (``Cycle.answer``); the answers are kept in ``OUT/labels``
+(SQLite) and a resumed run finds them. Every run with ``--out`` also writes ``policy.gif``, a
+short clip of the trained policy.
 """
 
 from __future__ import annotations
@@ -28,9 +35,14 @@ import signal
 import sys
 import time
 
-from infomax.config import QUERY_SCHEMES
-from infomax.envs.registry import BACKENDS, ENV_NAMES
-from infomax.labelers.synthetic import TEACHERS
+# MuJoCo picks its OpenGL backend when first imported; without a display only EGL or OSMesa can
+# render the clips (the policy clip, the labelling page's).
+if not os.environ.get("MUJOCO_GL") and not os.environ.get("DISPLAY"):
+  os.environ["MUJOCO_GL"] = "egl"
+
+from infomax.config import QUERY_SCHEMES  # noqa: E402
+from infomax.envs.registry import BACKENDS, ENV_NAMES  # noqa: E402
+from infomax.labelers.synthetic import TEACHERS  # noqa: E402
 _SAVED_ARGS = ("env", "algo", "true_reward", "query", "teacher", "labels", "label_every",
                "schedule", "policy_reward", "segment_length", "candidates", "cycles", "steps", "num_envs", "unroll_length",
                "episode_length", "backend", "seed", "seeds", "chunk", "eval_envs",
@@ -67,8 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
   a("--query", default="infogain", choices=QUERY_SCHEMES,
     help="query scheme: infogain (expected one-step KL), bald (mutual information), random, "
          "ensemble (disagreement of an MLP ensemble) (default: %(default)s)")
-  a("--teacher", default="oracle", choices=TEACHERS,
-    help="synthetic teacher, B-Pref's named ones (default: %(default)s)")
+  a("--teacher", default="oracle", choices=(*TEACHERS, "human"),
+    help="synthetic teacher, B-Pref's named ones, or human: you, on a local web page "
+         "(needs --out) (default: %(default)s)")
   a("--labels", type=_positive_int, default=None,
     help="label budget: queries sent to the teacher in the run (default: the env preset's)")
   a("--label-every", type=_positive_int, default=None,
@@ -107,6 +120,14 @@ def build_parser() -> argparse.ArgumentParser:
   a("--resume", default=None, metavar="DIR",
     help="continue the run in DIR from its newest checkpoint, with its saved configuration")
   a("--no-progress", action="store_true", help="no progress bar")
+  h = p.add_argument_group("labelling by hand (--teacher human; not saved)")
+  h.add_argument("--label-timeout", type=float, default=3600.0, metavar="SECONDS",
+                 help="longest wait for a round's answers; then the run saves and stops "
+                      "(default: %(default)s)")
+  h.add_argument("--label-host", default="127.0.0.1",
+                 help="address the labelling page listens on (default: %(default)s)")
+  h.add_argument("--label-port", type=int, default=8765,
+                 help="its TCP port; 0 picks a free one (default: %(default)s)")
   d = p.add_argument_group("devices and hosts (not saved: a run may resume on other devices)")
   d.add_argument("--devices", type=_positive_int, default=None,
                  help="devices to shard the run over: environments, candidate pairs and seeds "
@@ -133,7 +154,7 @@ class _Setup:
   """Everything built from the arguments: env, configs and the program (Cycle or Trainer)."""
 
   def __init__(self, args):
-    from infomax.labelers import teacher_preset
+    from infomax.labelers import TeacherConfig, teacher_preset
     from infomax.loop import labels_per_round, make_cycle
     from infomax.presets import preset
     from infomax.envs import make_env
@@ -173,10 +194,11 @@ class _Setup:
         pre.query, scheme=args.query, top_t=top_t,
         segment_length=args.segment_length or pre.query.segment_length,
         num_candidates=args.candidates or pre.query.num_candidates)
-    self.teacher = teacher_preset(args.teacher)
+    # A human answers on the host (Cycle.ask / answer); the compiled synthetic teacher is unused.
+    self.teacher = None if args.teacher == "human" else teacher_preset(args.teacher)
     self.optimizer = make_optimizer(self.env, self.rl, self.algo_cfg)
     self.program = make_cycle(self.env, self.rl, self.optimizer, self.loop, self.reward,
-                              self.query, self.teacher)
+                              self.query, self.teacher or TeacherConfig())
 
   def record(self, args) -> dict:
     import jax
@@ -263,6 +285,67 @@ def _plot_landscape(path, setup, reward_params, goal, key):
   plt.close(fig)
 
 
+class _HumanLabels:
+  """``--teacher human``: the queue in ``OUT/labels``, the page served from a thread, the teacher.
+
+  Raises:
+    OSError: if the page's address cannot be bound.
+    RuntimeError: if the environment's clips cannot be rendered.
+  """
+
+  def __init__(self, args, setup, out_dir: str):
+    from infomax.label_server import LabelStore, load_or_create_token, make_app, page_url, start
+    from infomax.label_server.render import make_clip_renderer
+    from infomax.labelers.human import HumanTeacher
+
+    self.store = LabelStore(os.path.join(out_dir, "labels"))
+    self.store.set_meta("title", f"infomax: {args.env}, which clip is better?")
+    token = load_or_create_token(self.store.directory)
+    self.renderer = make_clip_renderer(setup.env)
+    self.teacher = HumanTeacher(self.store, self.renderer, args.label_timeout)
+    self.server = start(make_app(self.store, token), args.label_host, args.label_port)
+    self.url = page_url(self.server.host, self.server.port, token)
+    self.label_every = setup.loop.label_every
+
+  def round(self, program, state, keys, cycle: int, should_stop):
+    """One labelling cycle (``keys`` [S]): ask, publish, wait, answer. None if stopped."""
+    import jax
+
+    from infomax import sharding
+
+    mid, request = program.ask_seeds(state, keys)
+    answers = self.teacher.answers(cycle // self.label_every, sharding.to_host(request),
+                                   should_stop)
+    if answers is None:
+      return None
+    new_state, m = program.answer_seeds(mid, request, answers, keys)
+    return new_state, jax.tree.map(lambda x: x[:, None], m)  # [S] -> [S, 1 cycle]
+
+  def close(self):
+    self.server.stop()
+    self.renderer.close()
+
+
+def _write_policy_clip(path: str, setup, ev, max_frames: int = 100) -> None:
+  """A clip of seed 0's policy in its evaluation episode (at most ``max_frames`` frames, evenly
+  spaced over the episode)."""
+  import numpy as np
+
+  from infomax.label_server.render import make_clip_renderer
+
+  alive = np.flatnonzero(ev["alive"][0] > 0)
+  qpos = ev["qpos"][0][: alive[-1] + 1 if alive.size else 1]
+  qpos = qpos[np.unique(np.linspace(0, len(qpos) - 1, min(len(qpos), max_frames)).round()
+                        .astype(int))]
+  renderer = make_clip_renderer(setup.env)
+  try:
+    clip = renderer.clip(qpos)
+  finally:
+    renderer.close()
+  with open(path, "wb") as f:
+    f.write(clip)
+
+
 def main(argv=None) -> int:
   parser = build_parser()
   args = parser.parse_args(argv)
@@ -284,6 +367,14 @@ def main(argv=None) -> int:
 
     address = None if args.coordinator in (None, "auto") else args.coordinator
     jax.distributed.initialize(address, args.num_processes, args.process_id)
+
+  human = args.teacher == "human" and not args.true_reward
+  if human and not out_dir:
+    return _fail("--teacher human needs --out DIR (the labels are kept in DIR/labels)")
+  if human and (args.coordinator or args.num_processes):
+    return _fail("--teacher human runs in one process; drop --coordinator / --num-processes")
+  if human and not args.label_timeout > 0:
+    return _fail(f"--label-timeout {args.label_timeout} is invalid (expected seconds > 0)")
 
   try:
     setup = _Setup(args)
@@ -345,6 +436,16 @@ def main(argv=None) -> int:
       f.writelines(json.dumps(r) + "\n" for r in rows)
   metrics_file = open(metrics_path, "a") if metrics_path and main_process else None
 
+  labels = None
+  if human:
+    try:
+      labels = _HumanLabels(args, setup, out_dir)
+    except (OSError, RuntimeError) as e:
+      return _fail(f"--teacher human: {e}")
+    answered, requested = labels.store.progress()
+    print(f"labelling page ({answered} / {requested} answered so far); open:\n  {labels.url}",
+          flush=True)
+
   stop = {"signal": None}
   previous = signal.signal(signal.SIGTERM, lambda signum, frame: stop.update(signal=signum))
   mode = "true reward" if args.true_reward else f"{args.query}/{args.teacher}"
@@ -355,11 +456,37 @@ def main(argv=None) -> int:
   try:
     while done < total:
       n = min(chunk, total - done)
+      at_round = labels is not None and done % setup.loop.label_every == 0
+      if labels is not None:  # Chunks end before each labelling cycle, which runs alone.
+        n = 1 if at_round else min(n, -done % setup.loop.label_every)
       try:
-        new_state, m = vrun(state, cycle_keys(k_train, done, n))
+        if at_round:
+          bar.write(f"labelling round {done // setup.loop.label_every}: waiting for answers at "
+                    f"{labels.url}")
+          result = labels.round(sharded, state, cycle_keys(k_train, done, 1)[:, 0], done,
+                                lambda: stop["signal"] is not None)
+          if result is None:  # SIGTERM while waiting: the round is asked again on resume.
+            bar.close()
+            checkpoint.save(ckpt_dir, done, state)
+            print(f"python -m infomax.run: received SIGTERM: saved cycle {done} to {ckpt_dir}; "
+                  f"answered labels are kept in {labels.store.path}; resume with --resume "
+                  f"{out_dir}", file=sys.stderr)
+            return 143
+          new_state, m = result
+        else:
+          new_state, m = vrun(state, cycle_keys(k_train, done, n))
       except ValueError as e:  # Raised while tracing: sizes the mesh cannot split.
         bar.close()
         return _fail(str(e))
+      except TimeoutError as e:  # The human teacher's LabelTimeout.
+        bar.close()
+        checkpoint.save(ckpt_dir, done, state)
+        print(f"python -m infomax.run: error: {e} (--label-timeout {args.label_timeout:g}); "
+              f"saved cycle {done} to {ckpt_dir} and the answers so far in "
+              f"{labels.store.path}; answer the rest with python -m infomax.label_server "
+              f"--queue {labels.store.directory} or continue with --resume {out_dir}",
+              file=sys.stderr)
+        return 1
       m = jax.tree.map(np.asarray, m)
       bad = [k for k in ("value_loss", "policy_loss") if k in m and not np.isfinite(m[k]).all()]
       if bad or not _finite((new_state.policy.params, getattr(new_state, "reward", None))):
@@ -409,6 +536,8 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, previous)
     if metrics_file:
       metrics_file.close()
+    if labels is not None:
+      labels.close()
   bar.close()
   wall = time.perf_counter() - t_start
   state = sharding.to_host(state)  # The whole state in every process (a collective).
@@ -417,7 +546,7 @@ def main(argv=None) -> int:
 
   opt = setup.optimizer
   ev = jax.jit(jax.vmap(lambda s, k: evaluate(setup.env, lambda o, kk: opt.mode(s.policy, o), k,
-                                              args.eval_envs)))(state, k_eval)
+                                              args.eval_envs, record_qpos=True)))(state, k_eval)
   ev = jax.tree.map(np.asarray, ev)
   summary = {"env": args.env, "mode": mode, "algo": args.algo, "seeds": args.seeds,
              "cycles": total, "env_steps": total * setup.steps_per_cycle,
@@ -455,6 +584,11 @@ def main(argv=None) -> int:
         first = jax.tree.map(lambda x: x[0], state.reward.params)
         _plot_landscape(os.path.join(out_dir, "reward_landscape.png"), setup, first,
                         setup.env.unwrapped.goal, k_eval[0])
+    try:
+      _write_policy_clip(os.path.join(out_dir, "policy.gif"), setup, ev)
+    except Exception as e:  # A missing OpenGL must not cost the run its results.
+      print(f"python -m infomax.run: warning: no policy clip ({type(e).__name__}: {e})",
+            file=sys.stderr)
     print(f"  wrote {out_dir}")
   return 0
 

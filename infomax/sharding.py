@@ -163,15 +163,13 @@ def state_sharding(mesh: Mesh, state: Any, seeds: bool) -> Any:
 
 
 def to_global(tree: Any, sharding: Any) -> Any:
-  """``tree`` as global arrays laid out as ``sharding`` (a pytree of shardings or one sharding).
+  """``tree`` as global arrays laid out as ``sharding``: one sharding, or a pytree of them that
+  is a prefix of ``tree`` (a sharding stands for every leaf of its subtree).
 
   Arrays already laid out so pass through; host values (numpy, one-device arrays, the same on
   every process) are placed piecewise (``jax.make_array_from_callback``), which works on one
   process and on several. Tracers pass through (for ``jax.eval_shape``).
   """
-  if isinstance(sharding, jax.sharding.Sharding):
-    sharding = jax.tree.map(lambda _: sharding, tree)
-
   def put(x, s):
     if isinstance(x, jax.core.Tracer):
       return x
@@ -180,7 +178,8 @@ def to_global(tree: Any, sharding: Any) -> Any:
     value = np.asarray(x)
     return jax.make_array_from_callback(value.shape, s, lambda index: value[index])
 
-  return jax.tree.map(put, tree, sharding)
+  return jax.tree.map(lambda s, subtree: jax.tree.map(lambda x: put(x, s), subtree), sharding,
+                      tree)
 
 
 def to_host(tree: Any) -> Any:
