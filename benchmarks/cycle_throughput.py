@@ -60,7 +60,7 @@ from infomax.rl import RLState, make_optimizer, make_trainer  # noqa: E402
 
 BRAX_NAMES = {"reacher": "reacher", "hopper": "hopper", "pendulum": "inverted_pendulum"}
 
-# Per scale: Brax's env steps (at least 4 updates in each of its 3 epochs), Brax's eval envs,
+# Per scale: Brax's env steps (at least 3 updates in each of its 4 epochs), Brax's eval envs,
 # timed repeats, the seed counts, and the minutes after which seed and variant runs are skipped.
 SCALES = {
     "full": dict(brax_steps=3_000_000, brax_eval_envs=128, repeats=3, seeds=(1, 4, 16),
@@ -214,11 +214,11 @@ def _brax(name, pre, env, num_envs, backend, scale, seed) -> dict:
            entropy_cost=ppo.entropy_cost, reward_scaling=ppo.reward_scaling)
   per_update = num_envs * pre.rl.unroll_length * env.action_repeat
   timesteps = max(scale["brax_steps"], 12 * per_update)
-  # num_evals=4: three training epochs of >= 4 updates. The last gives 'training/sps': Brax's
+  # num_evals=5: four training epochs of >= 3 updates. The last gives 'training/sps': Brax's
   # pmapped epoch compiles on its first call and, with jax >= 0.10 and the patched
   # device_put_replicated, again on its second (the inputs' sharding changes), so the first two
   # epochs include compilation.
-  out = run_brax(p, num_envs, timesteps, backend, seed, env, num_evals=4,
+  out = run_brax(p, num_envs, timesteps, backend, seed, env, num_evals=5,
                  num_eval_envs=scale["brax_eval_envs"], evaluate_policy=False)
   return {k: out[k] for k in ("env_steps", "sps", "epoch_sps", "walltime_s")}
 

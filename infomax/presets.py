@@ -20,6 +20,13 @@ from infomax.config import (LoopConfig, NetworkConfig, PPOConfig, QueryConfig, R
 # the mean reached the goal region. ``--policy-reward sample`` restores the seed's choice.
 _REWARD = RewardConfig(policy_reward="mean")
 
+# Pairs scored at once in a labelling round (2016 pairs of 64 candidates). 1024 held
+# 1024 * 8 samples * |theta| gradient entries, ~840 MiB of temporaries, and on a 2-core CPU made
+# the ranking take 1.7x the CPU time of 16 (7x the wall time on a shared machine; same scores to
+# float rounding); on a GPU, 16 adds ~126 small sequential chunks, milliseconds per round
+# (benchmarks/README.md, "What dominates the cycle").
+_CHUNK = 16
+
 
 @dataclasses.dataclass(frozen=True)
 class Preset:
@@ -55,7 +62,7 @@ _PRESETS = {
         loop=LoopConfig(num_cycles=120, label_budget=200, label_every=4),
         # The seed's reward is -||s - g||: r_hat(o), see RewardConfig.use_action.
         reward=dataclasses.replace(_REWARD, use_action=False),
-        query=QueryConfig(segment_length=25, num_candidates=64),
+        query=QueryConfig(segment_length=25, num_candidates=64, chunk_size=_CHUNK),
     ),
     "pendulum": Preset(
         env_overrides={"episode_length": 1000, "action_repeat": 1},
@@ -64,7 +71,7 @@ _PRESETS = {
                       reward_scaling=10.0, num_minibatches=32, num_updates_per_batch=4),
         trpo=TRPOConfig(max_kl=0.01, discounting=0.97, reward_scaling=10.0),
         loop=LoopConfig(num_cycles=100, label_budget=400, label_every=5),
-        query=QueryConfig(segment_length=20, num_candidates=64),
+        query=QueryConfig(segment_length=20, num_candidates=64, chunk_size=_CHUNK),
     ),
     "reacher": Preset(
         env_overrides={"episode_length": 1000, "action_repeat": 4},
@@ -73,7 +80,7 @@ _PRESETS = {
                       reward_scaling=5.0, num_minibatches=32, num_updates_per_batch=8),
         trpo=TRPOConfig(max_kl=0.01, discounting=0.95, reward_scaling=5.0),
         loop=LoopConfig(num_cycles=100, label_budget=400, label_every=5),
-        query=QueryConfig(segment_length=25, num_candidates=64),
+        query=QueryConfig(segment_length=25, num_candidates=64, chunk_size=_CHUNK),
     ),
     "hopper": Preset(
         env_overrides={"episode_length": 1000, "action_repeat": 1},
@@ -82,7 +89,7 @@ _PRESETS = {
                       reward_scaling=1.0, num_minibatches=32, num_updates_per_batch=4),
         trpo=TRPOConfig(max_kl=0.01, discounting=0.97, reward_scaling=1.0),
         loop=LoopConfig(num_cycles=200, label_budget=700, label_every=5),
-        query=QueryConfig(segment_length=20, num_candidates=64),
+        query=QueryConfig(segment_length=20, num_candidates=64, chunk_size=_CHUNK),
     ),
 }
 

@@ -7,11 +7,7 @@ gain and BALD called with one key see the same reward functions.
 
 from __future__ import annotations
 
-import itertools
-import math
-
 import jax
-import jax.numpy as jnp
 
 from infomax.reward import bnn, networks
 from infomax.types import PRNGKey
@@ -20,21 +16,15 @@ from infomax.types import PRNGKey
 def posterior_noise(q: bnn.MeanField, key: PRNGKey, num_samples: int) -> networks.Params:
   """eps_s ~ N(0, I), params-shaped with a leading [S] axis on every leaf.
 
-  One normal draw of all S * |theta| entries, cut into the leaves: independent across leaves
-  (one key, disjoint slices) and one random-bits computation, which compiles far faster on CPU
-  than one draw per leaf.
+  ``bnn.standard_noise``: one normal draw of all S * |theta| entries, cut into the leaves (the
+  same draws as ``bnn.sample_params`` with the same key).
 
   Args:
     q: the posterior (only its shapes are read).
     key: PRNG key.
     num_samples: S, static.
   """
-  leaves, treedef = jax.tree.flatten(q.mu)
-  sizes = [math.prod(leaf.shape) for leaf in leaves]
-  flat = jax.random.normal(key, (num_samples, sum(sizes)))
-  cuts = jnp.split(flat, list(itertools.accumulate(sizes))[:-1], axis=1)
-  eps = [c.reshape((num_samples,) + leaf.shape) for c, leaf in zip(cuts, leaves)]
-  return jax.tree.unflatten(treedef, eps)
+  return bnn.standard_noise(q, key, num_samples)
 
 
 def perturb(q: bnn.MeanField, eps: networks.Params) -> networks.Params:

@@ -14,6 +14,8 @@ with log p(D | theta) the preference log-likelihood summed over the labels (``pr
 
 from __future__ import annotations
 
+import itertools
+import math
 from typing import NamedTuple
 
 import jax
@@ -82,10 +84,31 @@ def init_mean_field(key: PRNGKey, input_size: int, hidden: tuple[int, ...],
   return MeanField(mu=mu, rho=rho)
 
 
+def standard_noise(q: MeanField, key: PRNGKey, num_samples: int) -> networks.Params:
+  """eps_s ~ N(0, I), params-shaped with a leading [S] axis on every leaf.
+
+  One normal draw of all S * |theta| entries, cut into the leaves: independent across leaves
+  (one key, disjoint slices) and one random-bits computation, which compiles far faster on CPU
+  than one draw per leaf (each draw of a new shape is its own threefry kernel, ~0.6 s of XLA CPU
+  compile apiece).
+
+  Args:
+    q: the posterior (only its shapes are read).
+    key: PRNG key.
+    num_samples: S, static.
+  """
+  leaves, treedef = jax.tree.flatten(q.mu)
+  sizes = [math.prod(leaf.shape) for leaf in leaves]
+  flat = jax.random.normal(key, (num_samples, sum(sizes)))
+  cuts = jnp.split(flat, list(itertools.accumulate(sizes))[:-1], axis=1)
+  eps = [c.reshape((num_samples,) + leaf.shape) for c, leaf in zip(cuts, leaves)]
+  return jax.tree.unflatten(treedef, eps)
+
+
 def sample_params(q: MeanField, key: PRNGKey, num_samples: int) -> networks.Params:
   """theta_s = mu + sigma * eps_s, eps_s ~ N(0, I), s = 1..S (reparameterisation).
 
-  Every leaf draws its noise from its own key (one split per leaf), so kernel and bias noise are
+  The noise is ``standard_noise``: disjoint slices of one draw, so kernel and bias noise are
   independent.
 
   Args:
@@ -96,10 +119,7 @@ def sample_params(q: MeanField, key: PRNGKey, num_samples: int) -> networks.Para
   Returns:
     ``networks.Params`` whose every leaf has a leading sample axis [S, ...].
   """
-  mu_leaves, treedef = jax.tree.flatten(q.mu)
-  keys = jax.random.split(key, len(mu_leaves))
-  eps = [jax.random.normal(k, (num_samples,) + m.shape) for k, m in zip(keys, mu_leaves)]
-  eps = jax.tree.unflatten(treedef, eps)
+  eps = standard_noise(q, key, num_samples)
   return jax.tree.map(lambda m, r, e: m + jax.nn.softplus(r) * e, q.mu, q.rho, eps)
 
 
