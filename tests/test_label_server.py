@@ -294,3 +294,45 @@ def test_human_loop_times_out_then_resumes_with_answers_over_http(tmp_path, caps
     clip.seek(i)
     durations.append(clip.info["duration"])
   assert sum(durations) == 50 * 100
+
+
+def test_ask_then_answer_with_the_oracles_answers_equals_step():
+  # The human path splits a labelling cycle at the labelling boundary; given the answers the
+  # compiled oracle would give, the two halves must compute what ``step`` computes.
+  import dataclasses
+
+  import jax
+  import jax.numpy as jnp
+
+  from infomax.config import LoopConfig, QueryConfig, RewardConfig
+  from infomax.labelers.synthetic import TeacherConfig, label
+  from infomax.loop import make_cycle
+  from infomax.presets import preset
+  from infomax.rl import make_optimizer
+
+  pre = preset("point_nav")
+  env = make_env("point_nav", **pre.env_overrides)
+  rl = dataclasses.replace(pre.rl, num_envs=4, unroll_length=10)
+  opt = make_optimizer(env, rl, dataclasses.replace(pre.ppo, num_minibatches=2))
+  loop = LoopConfig(num_cycles=1, label_budget=3, label_every=1, schedule="constant",
+                    reward_fit_steps=3)
+  query = QueryConfig(scheme="random", segment_length=5, num_candidates=6, top_t=3)
+  cycle = make_cycle(env, rl, opt, loop, RewardConfig(batch_size=4, num_samples=2), query)
+  state = jax.jit(cycle.init)(jax.random.PRNGKey(0))
+  key = jax.random.PRNGKey(1)
+  ref, m_ref = jax.jit(cycle.step)(state, key)
+
+  mid, request = jax.jit(cycle.ask)(state, key)
+  assert request.qpos1.shape == (3, 5, 2) and bool(request.asked.all())
+  # The segments' physics positions are point_nav's positions, i.e. its observations.
+  np.testing.assert_array_equal(request.qpos1, request.query.seg1[..., :2])
+  k_teach = jax.random.split(jax.random.split(key, 4)[3], 6)[2]   # the step's teacher key
+  oracle = label(TeacherConfig(), jnp.stack([request.query.true_reward1,
+                                             request.query.true_reward2], 1), k_teach).answer
+  after, m = jax.jit(cycle.answer)(mid, request, oracle, key)
+  for a, b in zip(jax.tree.leaves(ref), jax.tree.leaves(after)):
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+  assert m.keys() == m_ref.keys()
+  for k in m:
+    np.testing.assert_allclose(m[k], m_ref[k], rtol=1e-5, atol=1e-6, err_msg=k)
+  assert int(after.labels.count) == 3 and int(after.cycle) == 1
