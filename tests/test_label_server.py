@@ -17,7 +17,6 @@ import types
 
 import httpx
 import numpy as np
-import pytest
 from PIL import Image
 from starlette.testclient import TestClient
 
@@ -167,6 +166,8 @@ def test_answer_survives_kill9_of_the_server(tmp_path):
     proc.stderr.close()
   assert proc.returncode == -signal.SIGKILL
   reopened = LabelStore(store.directory)
+  with sqlite3.connect(reopened.path) as db:
+    assert db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
   assert reopened.answers([r.id for r in rows]) == {rows[1].id: "tie"}
   assert reopened.next_unanswered().id == rows[0].id and reopened.progress() == (1, 2)
 
@@ -268,7 +269,8 @@ def test_human_loop_times_out_then_resumes_with_answers_over_http(tmp_path, caps
   thread = threading.Thread(target=labeller, daemon=True)
   thread.start()
   try:
-    code = run.main(["--resume", str(out), "--no-progress", "--label-port", str(port)])
+    code = run.main(["--resume", str(out), "--no-progress", "--label-port", str(port),
+                     "--label-timeout", "300"])   # a broken labeller fails, not hangs
   finally:
     stop.set()
     thread.join(timeout=10)

@@ -45,7 +45,7 @@ def page_url(host: str, port: int, token: str) -> str:
   return f"http://{shown}:{port}/?token={urllib.parse.quote(token)}"
 
 
-def _server(app, sock: socket.socket):
+def _server(app):
   import uvicorn
 
   config = uvicorn.Config(app, log_level="warning", lifespan="off", access_log=False)
@@ -54,7 +54,7 @@ def _server(app, sock: socket.socket):
 
 def serve_forever(app, sock: socket.socket) -> None:
   """Serves ``app`` on ``sock`` in this thread until SIGINT / SIGTERM."""
-  _server(app, sock).run(sockets=[sock])
+  _server(app).run(sockets=[sock])
 
 
 def start(app, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
@@ -66,7 +66,7 @@ def start(app, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
     RuntimeError: if the server does not start within ``timeout_s``.
   """
   sock = bind(host, port)
-  server = _server(app, sock)
+  server = _server(app)
   thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True,
                             name="infomax-label-server")
   thread.start()
