@@ -150,8 +150,22 @@ def _cycle_keys(k_train: jax.Array, start: int, n: int) -> jax.Array:
       start + jnp.arange(n)))(k_train)
 
 
+_EVALUATORS: dict = {}
+
+
 def make_evaluator(built: Built, eval_envs: int):
-  """``jit(vmap)`` over seeds of the true return of the policy's mode, one episode, [S]."""
+  """``jit(vmap)`` over seeds of the true return of the policy's mode, one episode, [S].
+
+  One per env and size, shared by every scheme's run: the policy networks are the preset's for
+  all of them, so the evaluation compiles once per env (an MJX episode is a long compile).
+  """
+  cache_key = (built.spec.env, built.spec.backend, built.rl.num_envs, eval_envs)
+  if cache_key not in _EVALUATORS:
+    _EVALUATORS[cache_key] = _evaluator(built, eval_envs)
+  return _EVALUATORS[cache_key]
+
+
+def _evaluator(built: Built, eval_envs: int):
   opt, env = built.optimizer, built.env
 
   def one(policy, key):
@@ -162,7 +176,7 @@ def make_evaluator(built: Built, eval_envs: int):
 
 
 def run_curve(built: Built, seed: int, seeds: int, eval_envs: int, label: str = "",
-              snapshot=None) -> dict:
+              snapshot=None, partial=None) -> dict:
   """Runs ``built.program`` for S seeds in chunks and evaluates the policy between chunks.
 
   Args:
@@ -172,6 +186,8 @@ def run_curve(built: Built, seed: int, seeds: int, eval_envs: int, label: str = 
     eval_envs: fresh environments per evaluation.
     label: prefix of the progress lines.
     snapshot: optional ``snapshot(cycles_done, state)`` called after every chunk (host side).
+    partial: optional ``partial(result_so_far)`` called after every chunk but the last (to save
+      a run that a time limit may cut short).
 
   Returns:
     A JSON-able dict: ``cycles`` [C+1] (0, chunk, 2 chunk, ...), ``labels`` [C+1] (asked so far,
@@ -209,6 +225,14 @@ def run_curve(built: Built, seed: int, seeds: int, eval_envs: int, label: str = 
     lab = f" labels {queries[-1]:4d}" if is_loop else ""
     log(f"{label} cycle {done:4d}/{built.cycles}{lab} eval return {r.mean():9.2f} "
         f"(seeds {np.round(r, 1).tolist()}) {time.perf_counter() - t0:6.0f}s")
+    if partial and done < built.cycles:
+      partial(_result(built, cycles, queries, returns, train_ret, acc, corr, is_loop, t0,
+                      compile_s, complete=False))
+  return _result(built, cycles, queries, returns, train_ret, acc, corr, is_loop, t0, compile_s)
+
+
+def _result(built, cycles, queries, returns, train_ret, acc, corr, is_loop, t0, compile_s,
+            complete=True) -> dict:
   labels = built.labels_at_cycle(np.asarray(cycles))
   if is_loop:
     assert list(labels) == queries, (labels, queries)  # the schedule is exact
@@ -216,7 +240,7 @@ def run_curve(built: Built, seed: int, seeds: int, eval_envs: int, label: str = 
          "env_steps": (np.asarray(cycles) * built.steps_per_cycle).tolist(),
          "returns": np.stack(returns, 1).tolist(), "train_episode_return": train_ret,
          "wall_s": round(time.perf_counter() - t0, 1),
-         "first_chunk_s": round(compile_s or 0.0, 1)}
+         "first_chunk_s": round(compile_s or 0.0, 1), "complete": complete}
   if is_loop:
     out["heldout_accuracy"] = acc
     out["return_correlation"] = corr
@@ -321,7 +345,8 @@ def snapshots_at_labels(built: Built, seed: int, targets: list[int], label: str 
 
 
 def mode_path(built: Built, policy, key: jax.Array) -> np.ndarray:
-  """point_nav: positions along one episode of the policy's mode from the start, [T + 1, 2]."""
+  """point_nav: positions along one episode of the policy's mode from the start, [T, 2] (the
+  start and the first T - 1 moves: after the T-th the episode wrapper has reset the state)."""
   env, opt = built.env, built.optimizer
 
   @jax.jit
@@ -332,7 +357,20 @@ def mode_path(built: Built, policy, key: jax.Array) -> np.ndarray:
       ns = env.step(s, opt.mode(policy, s.obs))
       return ns, ns.obs[0]
 
-    _, obs = jax.lax.scan(step, s, None, length=env.agent_steps_per_episode)
+    _, obs = jax.lax.scan(step, s, None, length=env.agent_steps_per_episode - 1)
     return jnp.concatenate([s.obs, obs])
 
   return np.asarray(path(policy, key))
+
+
+def action_variance_share(reward_model, params, env, n: int = 21, k: int = 5) -> float:
+  """point_nav: the share of the posterior-mean reward's variance over an n x n grid of positions
+  times a k x k grid of actions in [-1, 1]^2 that the action explains: Var_a(E_o r) / Var(r).
+  The true reward depends on the position alone (0)."""
+  half = env.unwrapped.box_size / 2
+  g, a = np.linspace(-half, half, n), np.linspace(-1.0, 1.0, k)
+  xy = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+  act = np.stack(np.meshgrid(a, a), -1).reshape(-1, 2)
+  x = np.concatenate([np.repeat(xy, len(act), 0), np.tile(act, (len(xy), 1))], -1)
+  r = np.asarray(reward_model.mean(params, jnp.asarray(x, jnp.float32))).reshape(len(xy), len(act))
+  return float(r.mean(0).var() / max(r.var(), 1e-12))

@@ -22,8 +22,10 @@ normalised return reaches that fraction.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
+import time
 
 import numpy as np
 
@@ -69,6 +71,11 @@ def build_parser() -> argparse.ArgumentParser:
     help="evaluations per run, about (default: %(default)s)")
   a("--backend", default="mjx", help="Brax backend of the MuJoCo envs (default: %(default)s)")
   a("--no-ppo", action="store_true", help="skip the true-reward ceiling")
+  a("--ppo-only", action="store_true", help="only the true-reward ceiling")
+  a("--jobs", type=int, default=1,
+    help="runs at once, each (env, scheme) and each env's PPO in its own process (a GPU host: "
+         "compilation is per program and single-threaded, so N compile at once; default: "
+         "%(default)s, one process, in order)")
   a("--tag", default=None,
     help="store the runs as SCHEME@TAG (a variant, e.g. with --query overrides, drawn dashed)")
   a("--out", default="experiments/results/fig2", help="output folder (default: %(default)s)")
@@ -143,6 +150,7 @@ def table_markdown(results: dict) -> str:
       lines.append(f"| {env} | true-reward PPO | {n_ppo} | - | {s['r_ppo']:.2f} | 1 | - | - |")
     for name, row in s["schemes"].items():
       seeds = len(env_res["schemes"][name]["returns"])
+      name = name if env_res["schemes"][name].get("complete", True) else f"{name} (cut short)"
       norm = f"{row['final_norm']:.2f}" if "final_norm" in row else "-"
       lines.append(f"| {env} | {name} | {seeds} | {row['budget']} | {row['final_mean']:.2f} "
                    f"({row['final_lo']:.2f}, {row['final_hi']:.2f}) | {norm} | "
@@ -206,63 +214,120 @@ def write_outputs(results: dict, out: str) -> None:
 # ---------------------------------------------------------------------------------------------
 
 
+def merge_into(results: dict, other: dict, source: str) -> None:
+  """Adds ``other``'s runs to ``results`` (the same env and scheme: ``other`` wins)."""
+  for env, env_res in other["envs"].items():
+    mine = results["envs"].setdefault(env, {"schemes": {}})
+    mine["schemes"].update(env_res.get("schemes", {}))
+    if "ppo" in env_res:
+      mine["ppo"] = env_res["ppo"]
+  results.setdefault("merged_from", []).append(
+      {"folder": source, "commands": other.get("commands"), "versions": other.get("versions")})
+  if other.get("versions"):
+    results.setdefault("versions", other["versions"])
+
+
+def _load(path: str) -> dict:
+  with open(path) as f:
+    return json.load(f)
+
+
+def run_jobs(args, results: dict, path: str) -> None:
+  """``--jobs N``: every (env, scheme) run, and each env's PPO, in its own process, N at a time.
+
+  On a GPU host the runs are short next to their compilation, which is single-threaded per
+  program: N processes compile N programs at once on the host's cores. Each child writes
+  ``DIR/parts/ENV_NAME/fig2.json``; the parent merges them into ``DIR/fig2.json`` as each ends.
+  """
+  import subprocess
+
+  passthrough = ["--seeds", str(args.seeds), "--seed", str(args.seed), "--scale", str(args.scale),
+                 "--eval-envs", str(args.eval_envs), "--eval-points", str(args.eval_points),
+                 "--backend", args.backend]
+  for flag, value in (("--num-envs", args.num_envs), ("--candidates", args.candidates),
+                      ("--tag", args.tag)):
+    if value is not None:
+      passthrough += [flag, str(value)]
+  if args.query:
+    passthrough += ["--query", *args.query]
+  jobs = []
+  # The slow physics first, so that the long runs start early.
+  for env in sorted(args.envs, key=lambda e: e == "point_nav"):
+    if not args.no_ppo:
+      jobs.append((env, "ppo", ["--ppo-only"]))
+    jobs += [(env, scheme, ["--schemes", scheme, "--no-ppo"]) for scheme in args.schemes]
+  child_env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")
+  pending, running = list(jobs), []
+  while pending or running:
+    while pending and len(running) < args.jobs:
+      env, name, extra = pending.pop(0)
+      out = os.path.join(args.out, "parts", f"{env}_{name}")
+      cmd = [sys.executable, os.path.abspath(__file__), "--envs", env, *extra, *passthrough,
+             "--out", out]
+      common.log(f"start {env} {name}: {' '.join(cmd[2:])}")
+      running.append((subprocess.Popen(cmd, env=child_env), env, name, out))
+    time.sleep(2)
+    for job in [j for j in running if j[0].poll() is not None]:
+      running.remove(job)
+      proc, env, name, out = job
+      part = os.path.join(out, "fig2.json")
+      if os.path.exists(part):
+        merge_into(results, _load(part), out)
+        common.save_json(path, results)
+      common.log(f"end {env} {name}: exit {proc.returncode}; merged into {path}")
+
+
 def main(argv=None) -> int:
   args = build_parser().parse_args(argv)
   os.makedirs(args.out, exist_ok=True)
   path = os.path.join(args.out, "fig2.json")
-  results = {"envs": {}}
-  if os.path.exists(path):
-    import json
-
-    with open(path) as f:
-      results = json.load(f)
+  results = _load(path) if os.path.exists(path) else {"envs": {}}
   if args.replot:
+    for folder in args.merge:
+      merge_into(results, _load(os.path.join(folder, "fig2.json")), folder)
     if args.merge:
-      import json
-
-      for folder in args.merge:
-        with open(os.path.join(folder, "fig2.json")) as f:
-          other = json.load(f)
-        for env, env_res in other["envs"].items():
-          mine = results["envs"].setdefault(env, {"schemes": {}})
-          mine["schemes"].update(env_res.get("schemes", {}))
-          if "ppo" in env_res:
-            mine["ppo"] = env_res["ppo"]
-        results.setdefault("merged_from", []).append(
-            {"folder": folder, "commands": other.get("commands"), "versions": other.get("versions")})
-        results.setdefault("versions", other.get("versions"))
       common.save_json(path, results)
     write_outputs(results, args.out)
     print(table_markdown(results))
     return 0
   results["versions"] = common.versions()
   results.setdefault("commands", []).append(" ".join(sys.argv))
+  if args.jobs > 1:
+    run_jobs(args, results, path)
+    write_outputs(results, args.out)
+    print(table_markdown(results), flush=True)
+    return 0
   query = parse_query(args.query)
   for env in args.envs:
     env_res = results["envs"].setdefault(env, {"schemes": {}})
-    todo = ([] if args.no_ppo else [("ppo", "random", True)]) + [(s, s, False) for s in args.schemes]
+    todo = [] if args.no_ppo else [("ppo", "random", True)]
+    todo += [] if args.ppo_only else [(s, s, False) for s in args.schemes]
     for name, scheme, true_reward in todo:
       name = f"{name}@{args.tag}" if args.tag and not true_reward else name
       spec = common.RunSpec(env=env, scheme=scheme, scale=args.scale, num_envs=args.num_envs,
                             candidates=args.candidates, eval_points=args.eval_points,
                             query=query, backend=args.backend)
       built = common.Built(spec, true_reward=true_reward)
-      record = built.record()
+      record = json.loads(json.dumps(built.record(), default=float))
       old = env_res.get("ppo") if true_reward else env_res["schemes"].get(name)
       if old is not None and old.get("config") == record and len(old["returns"]) == args.seeds \
-          and old.get("seed") == args.seed:
+          and old.get("seed") == args.seed and old.get("complete", True):
         common.log(f"{env} {name}: done already in {path}, skipped")
         continue
       common.log(f"{env} {name}: {built.cycles} cycles x {built.steps_per_cycle} env steps, "
                  f"{0 if true_reward else built.loop.label_budget} labels, {args.seeds} seeds, "
                  f"chunks of {built.chunk}")
-      res = common.run_curve(built, args.seed, args.seeds, args.eval_envs, f"{env} {name}")
-      res.update(config=record, seed=args.seed)
-      if true_reward:
-        env_res["ppo"] = res
-      else:
-        env_res["schemes"][name] = res
-      common.save_json(path, results)
+      def store(res, name=name, true_reward=true_reward, env_res=env_res, record=record):
+        res.update(config=record, seed=args.seed)
+        if true_reward:
+          env_res["ppo"] = res
+        else:
+          env_res["schemes"][name] = res
+        common.save_json(path, results)
+
+      res = common.run_curve(built, args.seed, args.seeds, args.eval_envs, f"{env} {name}",
+                             partial=store)
+      store(res)
       common.log(f"{env} {name}: {res['wall_s']}s (first chunk incl. compile "
                  f"{res['first_chunk_s']}s), saved {path}")
     write_outputs(results, args.out)

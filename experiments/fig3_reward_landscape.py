@@ -9,7 +9,8 @@ the posterior is drawn over a 61 x 61 grid of the box (action 0): 32 samples the
 sample's reward map normalised to mean 0 and std 1 over the grid (the seed's normalisation, "to
 consolidate the different reward scales"), then the mean (top row) and std (bottom row) over
 samples. The goal is the red star; the white line is the policy's mode from the start at that
-point. Writes ``DIR/fig3.png`` and ``DIR/fig3.json`` (the maps and the true-distance correlation).
+point. The JSON also records the map's peak and how much of the posterior-mean reward's variance
+over positions x actions comes from the action (the reward model sees (o, a)). Writes ``DIR/fig3.png`` and ``DIR/fig3.json`` (the maps and the true-distance correlation).
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ def main(argv=None) -> int:
   true = -np.linalg.norm(np.asarray(x)[:, :2] - goal, axis=-1)
   key = jax.random.PRNGKey(args.seed + 1000)
   panels, record = [], {"labels": [], "cycles": [], "corr_mean_vs_true": [], "final_distance": [],
+                        "peak": [], "action_variance_share": [],
                         "mean": [], "std": [], "grid": coords.tolist(), "goal": goal.tolist(),
                         "config": built.record(), "versions": common.versions(),
                         "command": " ".join(sys.argv)}
@@ -61,14 +63,20 @@ def main(argv=None) -> int:
                                  args.samples)
     path = common.mode_path(built, state.policy, key)
     corr = float(np.corrcoef(mean, true)[0, 1])
+    peak = np.asarray(x)[np.argmax(mean), :2]
+    action_share = common.action_variance_share(built.program.reward_model, state.reward.params,
+                                                built.env)
     panels.append((asked, cycles, mean.reshape(n, n), std.reshape(n, n), path, corr))
     for k, v in (("labels", asked), ("cycles", cycles), ("corr_mean_vs_true", corr),
                  ("final_distance", float(np.linalg.norm(path[-1] - goal))),
+                 ("peak", peak.tolist()), ("action_variance_share", action_share),
                  ("mean", mean.reshape(n, n).round(3).tolist()),
                  ("std", std.reshape(n, n).round(3).tolist())):
       record[k].append(v)
     common.log(f"{asked} labels: corr(mean, true reward) {corr:.2f}, mean std {std.mean():.3f}, "
-               f"policy ends {np.linalg.norm(path[-1] - goal):.2f} from the goal")
+               f"policy ends {np.linalg.norm(path[-1] - goal):.2f} from the goal; mean peak at "
+               f"{peak.round(2).tolist()}; share of r_hat's variance due to the action "
+               f"{action_share:.2f}")
   common.save_json(os.path.join(args.out, "fig3.json"), record)
   plt = common.plt()
   if plt is None:
