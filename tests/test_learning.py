@@ -1,0 +1,52 @@
+"""The preference loop learns point_nav from about 200 oracle labels (the seed's 2-D task).
+
+One run per goal (the default (-1.5, 1.5) and one moved to the other side of the box), with the
+point_nav preset and information-gain queries: the greedy policy's true return clearly beats a
+random policy's, it ends near the goal, and the learned reward's maximum over positions lies near
+the goal: both at under half the start's distance (the centre is 2.1 from the default goal and
+1.8 from the moved one). Measured 2026-12-12 (seed 0): final distance and reward peak 0.51 and
+0.42 for the default goal, the moved goal's peak 0.81.
+"""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from infomax.envs import make_env
+from infomax.loop import labels_per_round, make_cycle
+from infomax.presets import preset
+from infomax.rl import evaluate, make_optimizer
+
+
+def _learn(goal, seed=0):
+  pre = preset("point_nav")
+  env = make_env("point_nav", **pre.env_overrides, goal=goal)
+  loop = pre.loop
+  assert loop.label_budget == 200
+  query = dataclasses.replace(pre.query, top_t=int(labels_per_round(loop).max()))
+  optimizer = make_optimizer(env, pre.rl, pre.ppo)
+  cycle = make_cycle(env, pre.rl, optimizer, loop, pre.reward, query)
+  k_init, k_run, k_eval = jax.random.split(jax.random.PRNGKey(seed), 3)
+  state, _ = jax.jit(cycle.run)(cycle.init(k_init), jax.random.split(k_run, loop.num_cycles))
+  assert int(state.queries) == 200
+  greedy = evaluate(env, lambda o, k: optimizer.mode(state.policy, o), k_eval, 64)
+  uniform = evaluate(env, lambda o, k: jax.random.uniform(k, o.shape[:-1] + (2,), minval=-1.0,
+                                                           maxval=1.0), k_eval, 64)
+  g = jnp.linspace(-3.0, 3.0, 61)
+  xy = jnp.stack(jnp.meshgrid(g, g, indexing="xy"), -1).reshape(-1, 2)
+  r = cycle.reward_model.mean(state.reward.params, jnp.concatenate([xy, jnp.zeros_like(xy)], -1))
+  peak = np.asarray(xy[jnp.argmax(r)])
+  return (float(greedy["episode_return"].mean()), float(uniform["episode_return"].mean()),
+          float(greedy["final_distance"].mean()), float(np.linalg.norm(peak - np.asarray(goal))))
+
+
+@pytest.mark.parametrize("goal", [(-1.5, 1.5), (1.0, -1.5)])
+def test_point_nav_learns_from_200_oracle_labels(goal):
+  ret, random_ret, final_distance, peak_distance = _learn(goal)
+  start = float(np.linalg.norm(np.asarray(goal)))
+  assert ret > 0.6 * random_ret, (ret, random_ret)  # returns are negative
+  assert final_distance < 0.5 * start, (final_distance, start)
+  assert peak_distance < 0.5 * start, (peak_distance, start)
