@@ -4,8 +4,8 @@ One run per goal (the default (-1.5, 1.5) and one moved to the other side of the
 point_nav preset and information-gain queries: the greedy policy's true return clearly beats a
 random policy's, it ends near the goal, and the learned reward's maximum over positions lies near
 the goal: both at under half the start's distance (the centre is 2.1 from the default goal and
-1.8 from the moved one). Measured 2026-12-12 (seed 0): final distance and reward peak 0.51 and
-0.42 for the default goal, the moved goal's peak 0.81.
+1.8 from the moved one). On 2026-12-12 this test's moved-goal run put the peak 0.81 from the
+goal; a separate 2-seed run of the default goal ended 0.51 and 0.13 from it, peaks 0.42 and 0.10.
 """
 
 import dataclasses
