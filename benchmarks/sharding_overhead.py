@@ -11,9 +11,11 @@ synthetic teacher, reward fit) and the true-reward trainer (rollout + PPO), comp
   help).
 
 Each call runs a chunk of ``--chunk`` cycles from the same input state; the two variants are
-called alternately (so load on a shared machine hits both alike) and the median of
-``--repeats`` calls is reported, after compilation. At one device both variants compute the same
-numbers: the largest absolute difference of the final states is printed as a check.
+called alternately (so load on a shared machine hits both alike); the median of ``--repeats``
+calls is reported, after compilation, and the ratio of the fastest calls (less sensitive to other
+load). At one device the two compile to the same operations (the batch constraints are dropped
+for a single batch device) and compute the same numbers: the largest absolute difference of the
+final states is printed as a check.
 
 Usage:
   python benchmarks/sharding_overhead.py                                  # GPU
@@ -57,7 +59,7 @@ def _parse():
   p.add_argument("--candidates", type=int, default=64,
                  help="segments per labelling round; all m (m - 1) / 2 pairs are scored")
   p.add_argument("--chunk-size", type=int, default=None,
-                 help="pairs scored at once (default: the preset's, 1024)")
+                 help="pairs scored at once (default: the point_nav preset's)")
   p.add_argument("--repeats", type=int, default=5, help="timed calls per variant")
   p.add_argument("--seed", type=int, default=0)
   p.add_argument("--json", default=None, help="write the results to this JSON file")
@@ -96,14 +98,17 @@ def main():
       "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
       "command": "python " + " ".join(sys.argv),
       "env": "point_nav", "chunk": args.chunk, "label_every": args.label_every,
-      "candidates": args.candidates, "devices": args.devices, "repeats": args.repeats,
+      "candidates": args.candidates,
+      "chunk_size": args.chunk_size or preset("point_nav").query.chunk_size,
+      "devices": args.devices, "repeats": args.repeats,
   }
   for k, v in header.items():
     print(f"# {k}: {v}")
   mesh = sharding.make_mesh(args.devices)
   print(f"# mesh: {sharding.describe(mesh)}")
   cols = ("program", "B", "plain cycles/s", "sharded cycles/s", "sharded / plain",
-          "plain env steps/s", "plain compile s", "sharded compile s", "max |diff|")
+          "sharded / plain, best call", "plain env steps/s", "plain compile s",
+          "sharded compile s", "max |diff|")
   print("| " + " | ".join(cols) + " |")
   print("|" + "---|" * len(cols))
   rows = []
@@ -117,7 +122,7 @@ def main():
       # The sharded init's leaves are strongly typed (what run returns); give the plain run the
       # same input types so that neither recompiles between calls.
       state = _block(prog.init(k_init))
-      plain_state = jax.tree.map(np.asarray, state)
+      plain_state = jax.device_put(jax.tree.map(np.asarray, state))  # On the default device.
       t0 = time.perf_counter()
       plain_out = _block(plain_run(plain_state, keys))
       plain_compile = time.perf_counter() - t0
@@ -139,6 +144,7 @@ def main():
              "plain_cycles_per_s": args.chunk / plain_t,
              "sharded_cycles_per_s": args.chunk / sharded_t,
              "sharded_over_plain": plain_t / sharded_t,
+             "sharded_over_plain_best": min(times["plain"]) / min(times["sharded"]),
              "plain_env_steps_per_s": args.chunk * rl.env_steps_per_iteration / plain_t,
              "plain_compile_s": plain_compile, "sharded_compile_s": sharded_compile,
              "max_abs_diff": diff, "plain_times_s": times["plain"],
@@ -146,6 +152,7 @@ def main():
       rows.append(row)
       print(f"| {name} | {num_envs} | {row['plain_cycles_per_s']:,.2f} | "
             f"{row['sharded_cycles_per_s']:,.2f} | {row['sharded_over_plain']:.3f} | "
+            f"{row['sharded_over_plain_best']:.3f} | "
             f"{row['plain_env_steps_per_s']:,.0f} | {plain_compile:.1f} | {sharded_compile:.1f} | "
             f"{diff:.2g} |", flush=True)
       if args.json:

@@ -35,6 +35,11 @@ The cycle (``infomax.loop``)
   ``make_cycle(env, RLConfig, optimizer, LoopConfig, RewardConfig, QueryConfig, TeacherConfig)
   -> Cycle(init, step, run, run_seeds)``: rollout, policy update on r_hat, query, label, reward
   fit, as one pure function.
+
+Several devices and hosts (``infomax.sharding``)
+  ``shard(cycle_or_trainer, make_mesh(num_devices, seed_devices)) -> ShardedProgram``: the same
+  functions compiled for a ``("seeds", "batch")`` mesh, environments and candidate pairs split
+  over ``batch``, seeds over ``seeds``, parameters replicated.
 """
 
 from infomax.config import (LoopConfig, NetworkConfig, PPOConfig, QueryConfig, RewardConfig,

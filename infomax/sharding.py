@@ -93,7 +93,7 @@ def make_mesh(num_devices: int | None = None, seed_devices: int = 1) -> Mesh:
 
 
 def describe(mesh: Mesh) -> str:
-  """One line naming the mesh, e.g. ``seeds 1 x batch 4 = 4 cpu devices, 1 process``."""
+  """One line naming the mesh, e.g. ``seeds 1 x batch 4 = 4 cpu device(s), 1 process(es)``."""
   kinds = sorted({d.platform for d in mesh.devices.flat})
   procs = len({d.process_index for d in mesh.devices.flat})
   return (f"seeds {mesh.shape[SEEDS]} x batch {mesh.shape[BATCH]} = {mesh.devices.size} "
@@ -115,8 +115,8 @@ def batch_devices() -> int:
 def constrain(tree: Any, axis: int, name: str, allowed: str | None = None) -> Any:
   """Shards dimension ``axis`` of every leaf of ``tree`` over the ``batch`` mesh axis.
 
-  Called while tracing; without a mesh (plain ``jax.jit``) it returns ``tree`` unchanged. Leaves
-  of rank <= ``axis`` are left to the partitioner.
+  Called while tracing; without a mesh (plain ``jax.jit``) or with one ``batch`` device it
+  returns ``tree`` unchanged. Leaves of rank <= ``axis`` are left to the partitioner.
 
   Args:
     tree: arrays whose dimension ``axis`` is a batch of environments or pairs.
@@ -129,7 +129,7 @@ def constrain(tree: Any, axis: int, name: str, allowed: str | None = None) -> An
     ValueError: if the dimension is not a multiple of the ``batch`` devices.
   """
   n = _batch_devices_in_context()
-  if n is None:
+  if n is None or n == 1:  # Nothing to split: leave the one-device program as it is.
     return tree
   spec = P(*((None,) * axis + (BATCH,)))
 
@@ -282,6 +282,7 @@ def shard(program: Any, mesh: Mesh) -> ShardedProgram:
     ask_seeds = compiled(jax.vmap(program.ask), (many, by_seed), (many, replicated), seeds=True)
     answer_seeds = compiled(jax.vmap(program.answer), (many, replicated, replicated, by_seed),
                             (many, replicated), seeds=True)
+
   def abstract_state(num_seeds: int | None = None):
     shardings = one if num_seeds is None else many
     lead = () if num_seeds is None else (num_seeds,)
@@ -295,5 +296,4 @@ def shard(program: Any, mesh: Mesh) -> ShardedProgram:
       run=compiled(program.run, (one, replicated), (one, replicated)),
       init_seeds=compiled(jax.vmap(init), (by_seed,), many, seeds=True),
       run_seeds=compiled(program.run_seeds, (many, by_seed), (many, replicated), seeds=True),
-      abstract_state=abstract_state, ask_seeds=ask_seeds,
-      answer_seeds=answer_seeds)
+      abstract_state=abstract_state, ask_seeds=ask_seeds, answer_seeds=answer_seeds)

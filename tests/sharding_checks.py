@@ -51,14 +51,24 @@ def _cycle(num_envs=8, num_minibatches=2):
 
 
 def _assert_close(a, b, what):
+  """Equal up to floating-point reduction order.
+
+  Float leaves agree to RTOL / ATOL, except that up to 1% of a leaf's elements may be off by up
+  to 2e-3: Adam moves a parameter by about its learning rate (1e-3 here) whatever the size of
+  the gradient, so a near-zero gradient whose sign another summation order flips leaves that
+  one element ~2 lr away while the rest agree to 1e-7 (seen on a reward-network bias).
+  """
   la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
   assert len(la) == len(lb), what
   for x, y in zip(la, lb):
     x, y = sharding.to_host(x), np.asarray(y)
-    if np.issubdtype(x.dtype, np.floating):
-      np.testing.assert_allclose(x, y, rtol=RTOL, atol=ATOL, err_msg=what)
-    else:
+    if not np.issubdtype(x.dtype, np.floating):
       np.testing.assert_array_equal(x, y, err_msg=what)
+      continue
+    close = np.isclose(x, y, rtol=RTOL, atol=ATOL, equal_nan=True)
+    far = np.abs(x - y)[~close]
+    assert far.size <= 0.01 * x.size and (far <= 2e-3).all(), (
+        f"{what}: {far.size} of {x.size} elements differ, by up to {far.max():.3g}")
 
 
 def _keys(seed, *shape):
