@@ -27,9 +27,15 @@ Env steps count physics steps (an agent step with action repeat r is r env steps
 Timings are steady-state: after compilation and one warm-up call, the median of ``--repeats``
 calls, each ending in ``block_until_ready``.
 
+The headline measurements (physics, cycle, Brax) run for every env first, then seeds and
+variants; past ``--deadline-min`` (full: 5, small: 7) nothing new starts, so a default GPU run
+ends within a few minutes of it and the JSON keeps everything measured.
+
 Usage:
-  python benchmarks/cycle_throughput.py --json results.json                # GPU, 2048 envs, ~7 min
-  python benchmarks/cycle_throughput.py --num-envs 64 --scale small --json r.json   # CPU, ~10 min
+  python benchmarks/cycle_throughput.py --json results.json                # GPU, 2048 envs
+  python benchmarks/cycle_throughput.py --envs reacher --no-brax --variant-envs --deadline-min 8
+      # GPU: reacher's seeds alone (--seeds with no value instead: its variants alone)
+  python benchmarks/cycle_throughput.py --num-envs 64 --scale small --json r.json   # CPU
 """
 
 from __future__ import annotations
@@ -61,7 +67,8 @@ from infomax.rl import RLState, make_optimizer, make_trainer  # noqa: E402
 BRAX_NAMES = {"reacher": "reacher", "hopper": "hopper", "pendulum": "inverted_pendulum"}
 
 # Per scale: Brax's env steps (at least 3 updates in each of its 4 epochs), Brax's eval envs,
-# timed repeats, the seed counts, and the minutes after which seed and variant runs are skipped.
+# timed repeats, the seed counts, and the minutes after which further envs, seed and variant runs
+# are skipped.
 SCALES = {
     "full": dict(brax_steps=3_000_000, brax_eval_envs=128, repeats=3, seeds=(1, 4, 16),
                  deadline_min=5.0),
@@ -287,8 +294,8 @@ def main(argv=None):
   ap.add_argument("--backend", default="mjx")
   ap.add_argument("--seed", type=int, default=0)
   ap.add_argument("--deadline-min", type=float, default=None,
-                  help="skip seed and variant measurements that would start after this many "
-                       "minutes (default: the scale's)")
+                  help="skip envs after the first, seed and variant measurements that would "
+                       "start after this many minutes (default: the scale's)")
   ap.add_argument("--json", default=None, help="write the results here (after every step)")
   args = ap.parse_args(argv)
   if args.num_envs % 32:
@@ -324,6 +331,8 @@ def main(argv=None):
   # The main table first (every env), then seed scaling and stage variants, so that a run cut
   # short keeps the headline numbers.
   for i, name in enumerate(args.envs):
+    if i and late(name):
+      continue
     k_env = jax.random.fold_in(key, i)
     pre, env, rl = setups[name] = _configs(name, args.num_envs, args.backend)
     row = {"env": name, "num_envs": args.num_envs, "unroll_length": rl.unroll_length,
@@ -350,10 +359,10 @@ def main(argv=None):
       _log(f"[{name}] brax: {row['brax']['sps']:,.0f} env steps/s "
            f"({row['brax']['env_steps']:,} steps, {row['brax']['walltime_s']:.0f} s wall)")
       save()
-  for i, row in enumerate(rows):
+  for row in rows:
     name = row["env"]
     pre, env, rl = setups[name]
-    k_env = jax.random.fold_in(key, i)
+    k_env = jax.random.fold_in(key, args.envs.index(name))
     if seeds and name in args.seed_envs and not late(f"{name} seeds"):
       row["seeds"] = _measure_seeds(pre, env, rl, inits[name], seeds, k_env, repeats)
       row["peak_bytes_after_seeds"] = _peak_bytes()
