@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 import time
 
@@ -258,23 +259,40 @@ def run_jobs(args, results: dict, path: str) -> None:
     jobs += [(env, scheme, ["--schemes", scheme, "--no-ppo"]) for scheme in args.schemes]
   child_env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")
   pending, running = list(jobs), []
-  while pending or running:
-    while pending and len(running) < args.jobs:
-      env, name, extra = pending.pop(0)
-      out = os.path.join(args.out, "parts", f"{env}_{name}")
-      cmd = [sys.executable, os.path.abspath(__file__), "--envs", env, *extra, *passthrough,
-             "--out", out]
-      common.log(f"start {env} {name}: {' '.join(cmd[2:])}")
-      running.append((subprocess.Popen(cmd, env=child_env), env, name, out))
-    time.sleep(2)
-    for job in [j for j in running if j[0].poll() is not None]:
-      running.remove(job)
-      proc, env, name, out = job
-      part = os.path.join(out, "fig2.json")
-      if os.path.exists(part):
-        merge_into(results, _load(part), out)
-        common.save_json(path, results)
-      common.log(f"end {env} {name}: exit {proc.returncode}; merged into {path}")
+
+  def finish(job):
+    proc, env, name, out = job
+    part = os.path.join(out, "fig2.json")
+    if os.path.exists(part):  # complete, or saved after its last chunk
+      merge_into(results, _load(part), out)
+      common.save_json(path, results)
+    common.log(f"end {env} {name}: exit {proc.returncode}; merged into {path}")
+
+  # A time limit's SIGTERM stops the children (each has saved its curve after every chunk) and
+  # merges what they saved, so the folder holds everything that ran.
+  previous = signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt))
+  try:
+    while pending or running:
+      while pending and len(running) < args.jobs:
+        env, name, extra = pending.pop(0)
+        out = os.path.join(args.out, "parts", f"{env}_{name}")
+        cmd = [sys.executable, os.path.abspath(__file__), "--envs", env, *extra, *passthrough,
+               "--out", out]
+        common.log(f"start {env} {name}: {' '.join(cmd[2:])}")
+        running.append((subprocess.Popen(cmd, env=child_env), env, name, out))
+      time.sleep(2)
+      for job in [j for j in running if j[0].poll() is not None]:
+        running.remove(job)
+        finish(job)
+  except KeyboardInterrupt:
+    common.log(f"stopped: {len(running)} runs cut short, {len(pending)} not started")
+    for proc, *_ in running:
+      proc.terminate()
+    for job in running:
+      job[0].wait(timeout=30)
+      finish(job)
+  finally:
+    signal.signal(signal.SIGTERM, previous)
 
 
 def main(argv=None) -> int:
@@ -284,6 +302,9 @@ def main(argv=None) -> int:
   results = _load(path) if os.path.exists(path) else {"envs": {}}
   if args.replot:
     for folder in args.merge:
+      if not os.path.exists(os.path.join(folder, "fig2.json")):
+        common.log(f"{folder}: no fig2.json (the run saved nothing), skipped")
+        continue
       merge_into(results, _load(os.path.join(folder, "fig2.json")), folder)
     if args.merge:
       common.save_json(path, results)
