@@ -228,13 +228,17 @@ def _human_args(out, port, *extra):
           *extra]
 
 
-def test_human_loop_times_out_then_resumes_with_answers_over_http(tmp_path, capsys):
-  from infomax import run
+def _cli(*args, **kw):
+  return subprocess.run([sys.executable, "-m", "infomax.run", *args], capture_output=True,
+                        text=True, timeout=900, **kw)
 
+
+def test_human_loop_times_out_then_resumes_with_answers_over_http(tmp_path):
   out = tmp_path / "run"
   # Nobody answers: the first round (cycle 0) waits 1 s, then the run saves and stops.
-  assert run.main(_human_args(out, _free_port(), "--label-timeout", "1")) == 1
-  err = capsys.readouterr().err
+  first_run = _cli(*_human_args(out, _free_port(), "--label-timeout", "1"))
+  assert first_run.returncode == 1, first_run.stderr
+  err = first_run.stderr
   assert "labelling round 0: 3 of 3 queries unanswered after 1 s" in err
   assert f"--resume {out}" in err and "--label-timeout 1" in err
   store = LabelStore(str(out / "labels"))
@@ -269,14 +273,13 @@ def test_human_loop_times_out_then_resumes_with_answers_over_http(tmp_path, caps
   thread = threading.Thread(target=labeller, daemon=True)
   thread.start()
   try:
-    code = run.main(["--resume", str(out), "--no-progress", "--label-port", str(port),
-                     "--label-timeout", "300"])   # a broken labeller fails, not hangs
+    captured = _cli("--resume", str(out), "--no-progress", "--label-port", str(port),
+                    "--label-timeout", "300")   # a broken labeller fails, not hangs
   finally:
     stop.set()
     thread.join(timeout=10)
-  captured = capsys.readouterr()
-  assert code == 0, captured.err
-  assert f"http://127.0.0.1:{port}/?token={token}" in captured.out
+  assert captured.returncode == 0, captured.stderr
+  assert f"http://127.0.0.1:{port}/?token={token}" in captured.stdout
   # 6 labels over rounds at cycles 0 and 2; the first one was answered before the resume.
   assert first.id not in answers and len(answers) == 5
   stored = store.answers([first.id, *answers])
