@@ -1,10 +1,12 @@
 """Labelling by hand: the token, idempotent and durable answers, bad input, the page, clips, and
-the human loop end to end (timeout, then resume with answers given over HTTP)."""
+the human loop end to end (timeout, then resume with answers given over HTTP; and a person's
+keys pressed on the page in headless Chromium, through Playwright)."""
 
 import io
 import json
 import os
 import re
+import shutil
 import signal
 import socket
 import sqlite3
@@ -17,6 +19,7 @@ import types
 
 import httpx
 import numpy as np
+import pytest
 from PIL import Image
 from starlette.testclient import TestClient
 
@@ -341,3 +344,102 @@ def test_ask_then_answer_with_the_oracles_answers_equals_step():
   for k in m:
     np.testing.assert_allclose(m[k], m_ref[k], rtol=1e-5, atol=1e-6, err_msg=k)
   assert int(after.labels.count) == 3 and int(after.cycle) == 1
+
+
+def _chromium():
+  """Debian's chromium (installed by .ci/run) and Playwright's sync API, or a skip."""
+  path = shutil.which("chromium") or ("/usr/bin/chromium" if os.path.exists("/usr/bin/chromium")
+                                      else None)
+  try:
+    from playwright.sync_api import sync_playwright
+  except ImportError:
+    sync_playwright = None
+  if path is None or sync_playwright is None:
+    pytest.skip("needs Debian's chromium and the playwright wheel (.ci/run installs both); "
+                f"chromium: {path}, playwright importable: {sync_playwright is not None}")
+  return path, sync_playwright
+
+
+def test_human_labels_in_headless_chromium_train_the_run(tmp_path):
+  chromium, sync_playwright = _chromium()
+  out = tmp_path / "run"
+  port = _free_port()
+  # One cycle: its labelling round asks 4 queries, then fits the reward model and trains on them.
+  args = _human_args(out, port, "--label-timeout", "300")
+  args[args.index("--cycles") + 1] = "1"
+  args[args.index("--labels") + 1] = "4"
+  stdout, stderr = open(tmp_path / "stdout", "w+"), open(tmp_path / "stderr", "w+")
+  env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+  proc = subprocess.Popen([sys.executable, "-m", "infomax.run", *args], stdout=stdout,
+                          stderr=stderr, text=True, env=env)
+  keys = {"ArrowLeft": "left", "ArrowRight": "right", "ArrowUp": "tie", "ArrowDown": "cant_tell"}
+  answers = {}
+  try:
+    deadline = time.monotonic() + 600
+    url = None
+    while url is None:   # the printed URL, with the run's token
+      assert proc.poll() is None, (tmp_path / "stderr").read_text()
+      assert time.monotonic() < deadline, "the run printed no URL"
+      url = re.search(r"(http://127\.0\.0\.1:\d+)/\?token=(\S+)",
+                      (tmp_path / "stdout").read_text())
+      time.sleep(0.1)
+    base, token = url.group(1), url.group(2)
+    assert token == (out / "labels" / "token").read_text().strip()
+    http = httpx.Client(base_url=base, headers={"X-Label-Token": token}, timeout=30)
+    with sync_playwright() as p:
+      browser = p.chromium.launch(executable_path=chromium, headless=True,
+                                  args=["--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"])
+      try:
+        page = browser.new_page()
+        errors = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.on("response", lambda r: r.status >= 400 and not r.url.endswith("/favicon.ico")
+                and errors.append(f"{r.status} {r.url}"))   # (favicons go without the token)
+        page.goto(f"{base}/?token={token}")
+        for key in keys:   # one query each
+          # The page shows the waiting query once the run publishes it (it polls every 2 s).
+          page.wait_for_function("() => document.getElementById('left').complete && "
+                                 "document.getElementById('left').naturalWidth > 0 && "
+                                 "document.getElementById('right').complete && "
+                                 "document.getElementById('right').naturalWidth > 0",
+                                 timeout=300_000)
+          query = http.get("/api/next").json()
+          assert query["requested"] == 4 and int(page.text_content("#requested")) == 4
+          answered = int(page.text_content("#answered"))
+          assert answered == query["answered"] == len(answers)
+          query = query["query"]
+          for side in ("left", "right"):   # the page's clips are the query's looping GIFs
+            src = page.get_attribute(f"#{side}", "src")
+            assert src.startswith(query[side] + "?token="), (src, query)
+            clip = http.get(query[side])
+            assert clip.headers["content-type"] == "image/gif"
+            assert _decoded_frames(clip.content) > 1
+          # ... and they animate in the browser: what Chromium paints changes over a second.
+          shots = set()
+          for _ in range(10):
+            shots.add(page.locator("#left").screenshot(animations="allow"))
+            page.wait_for_timeout(120)
+          assert len(shots) > 1, "the left clip does not animate"
+          page.keyboard.press(key)
+          page.wait_for_function(f"() => document.getElementById('answered').textContent === "
+                                 f"'{answered + 1}'", timeout=30_000)
+          answers[query["id"]] = keys[key]
+        assert not errors, errors
+      finally:
+        browser.close()
+    http.close()
+    assert proc.wait(timeout=600) == 0, (tmp_path / "stderr").read_text()
+  finally:
+    if proc.poll() is None:
+      proc.kill()
+      proc.wait()
+    stdout.close()
+    stderr.close()
+  assert list(answers.values()) == ["left", "right", "tie", "cant_tell"]
+  store = LabelStore(str(out / "labels"))
+  assert _rows(store) == sorted(answers.items())
+  summary = json.loads((out / "summary.json").read_text())
+  assert summary["queries"] == 4 and summary["skipped"] == 1 and summary["labels_kept"] == 3
+  rows = [json.loads(line) for line in open(out / "metrics.jsonl")]
+  assert [r["cycle"] for r in rows] == [1] and [r["queries"] for r in rows] == [4]
+  assert np.isfinite(rows[0]["reward_loss"])   # the reward model fit the browser's labels
