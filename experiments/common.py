@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from infomax.config import QueryConfig
-from infomax.envs import make_env
+from infomax.envs import make_env, point_nav
 from infomax.labelers import teacher_preset
 from infomax.loop import labels_per_round, make_cycle
 from infomax.presets import preset
@@ -289,13 +289,9 @@ def labels_to_reach(labels: np.ndarray, curve: np.ndarray, target: float) -> int
 
 
 def grid_inputs(env, n: int = 61) -> tuple[np.ndarray, jax.Array]:
-  """A square grid over point_nav's box: coordinates [n] and reward inputs [n * n, D] with a
-  zero action (the reward is r_hat(o, a); the landscape shows it at a = 0)."""
-  half = env.unwrapped.box_size / 2
-  g = np.linspace(-half, half, n)
-  xy = np.stack(np.meshgrid(g, g, indexing="xy"), -1).reshape(-1, 2)
-  x = np.concatenate([xy, np.zeros((xy.shape[0], env.action_size))], -1)
-  return g, jnp.asarray(x, jnp.float32)
+  """``infomax.envs.point_nav.grid_inputs`` with the coordinates as numpy."""
+  g, x = point_nav.grid_inputs(env, n)
+  return np.asarray(g), x
 
 
 def landscape(reward_model, params, x: jax.Array, key: jax.Array, num_samples: int = 32,

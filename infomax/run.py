@@ -266,10 +266,10 @@ def _plot_landscape(path, setup, reward_params, goal, key):
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
 
+  from infomax.envs.point_nav import grid_inputs
+
   half = setup.env.unwrapped.box_size / 2
-  g = jnp.linspace(-half, half, 61)
-  xy = jnp.stack(jnp.meshgrid(g, g, indexing="xy"), -1).reshape(-1, 2)
-  x = jnp.concatenate([xy, jnp.zeros((xy.shape[0], setup.env.action_size))], -1)
+  _, x = grid_inputs(setup.env, 61)
   model = setup.program.reward_model
   r = model.predict(reward_params, x, key, 32 if setup.reward.model == "bnn" else None)
   r = (r - r.mean(-1, keepdims=True)) / (r.std(-1, keepdims=True) + 1e-8)  # per sample

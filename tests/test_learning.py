@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from infomax.envs import make_env
+from infomax.envs.point_nav import grid_inputs
 from infomax.loop import labels_per_round, make_cycle
 from infomax.presets import preset
 from infomax.rl import evaluate, make_optimizer
@@ -35,10 +36,9 @@ def _learn(goal, seed=0):
   greedy = evaluate(env, lambda o, k: optimizer.mode(state.policy, o), k_eval, 64)
   uniform = evaluate(env, lambda o, k: jax.random.uniform(k, o.shape[:-1] + (2,), minval=-1.0,
                                                            maxval=1.0), k_eval, 64)
-  g = jnp.linspace(-3.0, 3.0, 61)
-  xy = jnp.stack(jnp.meshgrid(g, g, indexing="xy"), -1).reshape(-1, 2)
-  r = cycle.reward_model.mean(state.reward.params, jnp.concatenate([xy, jnp.zeros_like(xy)], -1))
-  peak = np.asarray(xy[jnp.argmax(r)])
+  _, x = grid_inputs(env, 61)
+  r = cycle.reward_model.mean(state.reward.params, x)
+  peak = np.asarray(x[jnp.argmax(r), :2])
   return (float(greedy["episode_return"].mean()), float(uniform["episode_return"].mean()),
           float(greedy["final_distance"].mean()), float(np.linalg.norm(peak - np.asarray(goal))))
 

@@ -81,3 +81,16 @@ class PointNav(Env):
   @property
   def backend(self) -> str:
     return "jax"
+
+
+def grid_inputs(env, n: int = 61) -> tuple[jax.Array, jax.Array]:
+  """A square n x n grid over a (wrapped) point_nav env's box, for reward landscapes.
+
+  Returns:
+    coords [n] (the grid's x and y values) and reward-model inputs [n * n, 2 + act_dim]:
+    positions (x varying fastest) with a zero action.
+  """
+  half = env.unwrapped.box_size / 2
+  g = jnp.linspace(-half, half, n)
+  xy = jnp.stack(jnp.meshgrid(g, g, indexing="xy"), -1).reshape(-1, 2)
+  return g, jnp.concatenate([xy, jnp.zeros((xy.shape[0], env.action_size))], -1)
