@@ -39,6 +39,11 @@ class Preset:
   loop: LoopConfig = LoopConfig()
   reward: RewardConfig = _REWARD
   query: QueryConfig = QueryConfig()
+  # On an accelerator (``jax.default_backend() != "cpu"``) the CLI's defaults, where the command
+  # line sets neither: Brax's 2048 environments, and the cycles (``num_cycles``) for them. None
+  # keeps ``rl.num_envs`` / ``loop.num_cycles``, which are sized for a CPU.
+  accelerator_num_envs: int | None = None
+  accelerator_cycles: int | None = None
 
   def algo_config(self, algo: str) -> PPOConfig | TRPOConfig:
     return self.ppo if algo == "ppo" else self.trpo
@@ -72,6 +77,9 @@ _PRESETS = {
         trpo=TRPOConfig(max_kl=0.01, discounting=0.97, reward_scaling=10.0),
         loop=LoopConfig(num_cycles=100, label_budget=400, label_every=5),
         query=QueryConfig(segment_length=20, num_candidates=64, chunk_size=_CHUNK),
+        # 2048 x 20 = 40,960 env steps a cycle: 60 cycles are 2.5M, past the 2.1M at which
+        # true-reward PPO reached 1000 on one H100.
+        accelerator_num_envs=2048, accelerator_cycles=60,
     ),
     "reacher": Preset(
         env_overrides={"episode_length": 1000, "action_repeat": 4},
@@ -81,6 +89,9 @@ _PRESETS = {
         trpo=TRPOConfig(max_kl=0.01, discounting=0.95, reward_scaling=5.0),
         loop=LoopConfig(num_cycles=100, label_budget=400, label_every=5),
         query=QueryConfig(segment_length=25, num_candidates=64, chunk_size=_CHUNK),
+        # 2048 x 50 x 4 = 409,600 env steps a cycle: 60 cycles are 24.6M env steps, past the 21.3M
+        # at which true-reward PPO reached -42 on one H100 (benchmarks/README.md).
+        accelerator_num_envs=2048, accelerator_cycles=60,
     ),
     "hopper": Preset(
         env_overrides={"episode_length": 1000, "action_repeat": 1},
@@ -90,6 +101,9 @@ _PRESETS = {
         trpo=TRPOConfig(max_kl=0.01, discounting=0.97, reward_scaling=1.0),
         loop=LoopConfig(num_cycles=200, label_budget=700, label_every=5),
         query=QueryConfig(segment_length=20, num_candidates=64, chunk_size=_CHUNK),
+        # 2048 x 20 = 40,960 env steps a cycle: 250 cycles are 10M (Brax's hopper budget is
+        # larger; untuned here).
+        accelerator_num_envs=2048, accelerator_cycles=250,
     ),
 }
 

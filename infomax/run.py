@@ -167,10 +167,22 @@ class _Setup:
     if args.env != "point_nav":
       env_overrides["backend"] = args.backend
     self.env = make_env(args.env, **env_overrides)
-    rl = dataclasses.replace(pre.rl, algo=args.algo, num_envs=args.num_envs or pre.rl.num_envs,
+    import jax
+
+    # On a GPU or TPU the preset's accelerator sizes replace its CPU sizes, unless given.
+    accel = jax.default_backend() != "cpu"
+    default_envs = pre.rl.num_envs
+    default_cycles = pre.loop.num_cycles
+    if accel and pre.accelerator_num_envs and not args.num_envs:
+      default_envs = pre.accelerator_num_envs
+    if accel and pre.accelerator_cycles and not args.num_envs:
+      default_cycles = pre.accelerator_cycles
+    self.sizes = "accelerator" if (default_envs, default_cycles) != (
+        pre.rl.num_envs, pre.loop.num_cycles) else "cpu"
+    rl = dataclasses.replace(pre.rl, algo=args.algo, num_envs=args.num_envs or default_envs,
                              unroll_length=args.unroll_length or pre.rl.unroll_length)
     steps_per_cycle = rl.env_steps_per_iteration * self.env.action_repeat
-    cycles = args.cycles or pre.loop.num_cycles
+    cycles = args.cycles or default_cycles
     if args.steps:
       cycles = -(-args.steps // steps_per_cycle)
     self.rl = dataclasses.replace(rl, num_iterations=cycles)
@@ -401,6 +413,9 @@ def main(argv=None) -> int:
   main_process = jax.process_index() == 0
   if main_process:
     print(f"mesh: {sharding.describe(mesh)}", flush=True)
+    print(f"sizes: {rl.num_envs} envs, {rl.num_iterations} cycles of "
+          f"{setup.steps_per_cycle:,} env steps ({setup.sizes} defaults of the {args.env} preset "
+          f"unless set on the command line)", flush=True)
   total = rl.num_iterations
   chunk = args.chunk or max(1, total // 20)
   keys = jnp.stack([jax.random.PRNGKey(args.seed + i) for i in range(args.seeds)])
@@ -501,7 +516,8 @@ def main(argv=None) -> int:
       for i in range(n):
         for s in range(args.seeds):
           row = {"cycle": done + i + 1, "seed": args.seed + s,
-                 "env_steps": (done + i + 1) * setup.steps_per_cycle}
+                 "env_steps": (done + i + 1) * setup.steps_per_cycle,
+                 "wall_s": round(time.perf_counter() - t_start, 3)}
           row.update({k: _jsonable(float(v[s, i])) for k, v in m.items()})
           rows.append(row)
           if metrics_file:

@@ -1,0 +1,120 @@
+"""Wall clock of ``python -m infomax.run --env ENV`` with its defaults, against true-reward PPO.
+
+Runs, one after the other in fresh processes on the same device:
+
+1. ``python -m infomax.run --env ENV --true-reward``: PPO on the true reward, the ceiling;
+2. ``python -m infomax.run --env ENV``: the preference loop with its defaults (information-gain
+   queries, BNN reward model, oracle teacher).
+
+Both use the preset's defaults for the device (on a GPU its accelerator sizes, see
+``infomax.presets``). The target is 90% of the way from the initial policy's return to the
+true-reward run's final return, ``R_0 + 0.9 (R_ppo - R_0)``: Reacher's returns are negative, so
+"90% of the return" is read as 90% of the improvement. ``R_0`` is the true-reward run's first
+training-episode return (the untrained policy), ``R_ppo`` the mean of its last three logged
+training returns. The table gives, for the preference run, the first logged cycle whose training
+return reaches the target: its wall clock on ``infomax.run``'s clock (from the first cycle's
+dispatch, compilation included), env steps and labels used; plus each process's total wall time
+and final deterministic evaluation return.
+
+Usage:
+  python benchmarks/end_to_end.py --env reacher --json results.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+
+
+def _rows(path):
+  with open(os.path.join(path, "metrics.jsonl")) as f:
+    return [r for r in map(json.loads, f) if r["seed"] == 0]
+
+
+def _run(env, out, extra):
+  cmd = [sys.executable, "-m", "infomax.run", "--env", env, "--out", out, "--no-progress", *extra]
+  print("$", " ".join(cmd[1:]), flush=True)
+  t0 = time.perf_counter()
+  proc = subprocess.run(cmd)
+  wall = time.perf_counter() - t0
+  if proc.returncode:
+    raise SystemExit(f"{' '.join(cmd)} exited with {proc.returncode}")
+  with open(os.path.join(out, "summary.json")) as f:
+    summary = json.load(f)
+  return {"process_wall_s": round(wall, 1), "summary": summary, "rows": _rows(out)}
+
+
+def main(argv=None) -> int:
+  p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+  p.add_argument("--env", default="reacher",
+                 choices=("point_nav", "reacher", "hopper", "pendulum"))
+  p.add_argument("--out", default="runs/end_to_end", help="folder for the two runs' outputs")
+  p.add_argument("--json", default=None, help="write the results here")
+  p.add_argument("--run-args", default="",
+                 help="extra arguments for both runs, e.g. '--cycles 8' for a smoke test")
+  args = p.parse_args(argv)
+  extra = args.run_args.split()
+
+  import jax
+
+  ppo = _run(args.env, os.path.join(args.out, "true_reward"), ["--true-reward", *extra])
+  pref = _run(args.env, os.path.join(args.out, "infogain"), extra)
+  logged = [r for r in ppo["rows"] if r.get("episode_return") is not None]
+  r0 = logged[0]["episode_return"]
+  r_ppo = sum(r["episode_return"] for r in logged[-3:]) / len(logged[-3:])
+  target = r0 + 0.9 * (r_ppo - r0)
+  hit = next((r for r in pref["rows"]
+              if r.get("episode_return") is not None and r["episode_return"] >= target), None)
+  pref_logged = [r for r in pref["rows"] if r.get("episode_return") is not None]
+  result = {
+      "env": args.env, "date": datetime.date.today().isoformat(),
+      "device": str(jax.devices()[0]), "device_kind": jax.devices()[0].device_kind,
+      "jax": jax.__version__, "python": platform.python_version(),
+      "initial_return": r0, "true_reward_final_return": r_ppo, "target_return": target,
+      "true_reward": {"process_wall_s": ppo["process_wall_s"],
+                      "run_wall_s": ppo["summary"]["wall_s"],
+                      "env_steps": ppo["summary"]["env_steps"],
+                      "eval_return": ppo["summary"]["eval_return_mean"]},
+      "preference": {"process_wall_s": pref["process_wall_s"],
+                     "run_wall_s": pref["summary"]["wall_s"],
+                     "env_steps": pref["summary"]["env_steps"],
+                     "labels": pref["summary"].get("queries"),
+                     "final_return": pref_logged[-1]["episode_return"] if pref_logged else None,
+                     "eval_return": pref["summary"]["eval_return_mean"]},
+      "reached": None if hit is None else {
+          "cycle": hit["cycle"], "wall_s": hit["wall_s"], "env_steps": hit["env_steps"],
+          "labels": hit.get("queries"), "return": hit["episode_return"]},
+      "preference_curve": [{k: r.get(k) for k in ("cycle", "wall_s", "env_steps", "queries",
+                                                   "episode_return")} for r in pref_logged],
+  }
+  print(f"\n{args.env} on {result['device_kind']} (jax {result['jax']}): initial return {r0:.1f}, "
+        f"true-reward PPO {r_ppo:.1f}, target (90% of the improvement) {target:.1f}")
+  print("| run | process wall s | run wall s | env steps | labels | final train return | "
+        "eval return |")
+  print("|---|---|---|---|---|---|---|")
+  for name, rec, final in (("true-reward PPO", result["true_reward"], r_ppo),
+                           ("infogain (defaults)", result["preference"],
+                            result["preference"]["final_return"])):
+    print(f"| {name} | {rec['process_wall_s']} | {rec['run_wall_s']} | {rec['env_steps']:,} | "
+          f"{rec.get('labels', '-')} | {final if final is None else round(final, 1)} | "
+          f"{rec['eval_return']:.1f} |")
+  if hit is None:
+    print("target not reached")
+  else:
+    print(f"target reached at cycle {hit['cycle']}: {hit['wall_s']:.1f} s, "
+          f"{hit['env_steps']:,} env steps, {hit.get('queries')} labels, return "
+          f"{hit['episode_return']:.1f}")
+  if args.json:
+    with open(args.json, "w") as f:
+      json.dump(result, f, indent=1)
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
