@@ -305,8 +305,8 @@ def landscape(reward_model, params, x: jax.Array, key: jax.Array, num_samples: i
 
 
 def plt():
-  """matplotlib's pyplot with the Agg backend, or None where matplotlib is not installed (the GPU
-  image lacks it: the scripts then write JSON, and ``--replot`` draws the PNGs elsewhere)."""
+  """matplotlib's pyplot with the Agg backend, or None where matplotlib is not installed (the
+  scripts then write JSON, and ``--replot`` draws the PNGs elsewhere)."""
   try:
     import matplotlib
   except ImportError:

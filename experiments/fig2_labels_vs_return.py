@@ -11,7 +11,7 @@ environments, one episode); the label count at each checkpoint is the loop's ``q
 per-seed curves go to ``DIR/fig2.json`` after every run, so a killed run keeps what finished and
 a rerun with the same arguments skips it. ``DIR/fig2.png`` (mean with 95% Student-t intervals
 over seeds) and ``DIR/table.md`` are redrawn after every env; ``--replot`` redraws them from the
-JSON alone (e.g. here, from a GPU run's JSON, where the GPU image has no matplotlib).
+JSON alone (e.g. from a run on a machine without matplotlib).
 
 Normalised return: (R - R_init) / (R_ppo - R_init), with R_init the mean return of the initial,
 untrained policies (cycle 0 of every run, all seeds) and R_ppo the true-reward PPO final return

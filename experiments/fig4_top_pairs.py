@@ -128,7 +128,7 @@ def main(argv=None) -> int:
                          fontsize=8)
   fig.suptitle(f"point_nav: candidate pairs ranked by information gain after {asked} labels "
                f"({len(ig)} pairs; Spearman with BALD {spearman:.2f})", fontsize=10)
-  fig.tight_layout()
+  fig.tight_layout(rect=(0, 0, 1, 0.985))
   fig.savefig(os.path.join(args.out, "fig4.png"), dpi=100)
   plt.close(fig)
   common.log(f"wrote {args.out}/fig4.png and fig4.json")
