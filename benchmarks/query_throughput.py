@@ -9,12 +9,19 @@ same run. Also reported: the reference mapped over all pairs in chunks (``lax.ma
 loop, still three backward passes), which isolates the gain from sharing the gradients, and the
 compiled program's temporary memory, which does not grow with N.
 
+"seg" columns: the same N pairs drawn from m shared segments, as the preference loop draws them
+(all pairs, or the first N of all pairs, of m random segments [m, T, D]), scored by the segment
+path (``info_gain_segments`` / ``bald_segments``: one backward pass per segment and sample, then
+per pair grad d = G[i] - G[j]). m is ``--segments`` (one per N, or one for all), by default the
+smallest m with m (m - 1) / 2 >= N.
+
 Timings are after compilation: the median of ``--repeats`` calls, each ending in
 ``block_until_ready``. The per-pair reference is timed on ``--ref-pairs`` pairs.
 
 Usage:
   python benchmarks/query_throughput.py                          # GPU: N 1e3..1e5, S 1, 8, 32
   python benchmarks/query_throughput.py --sizes 1000 --samples 1 8 --chunk-size 64   # CPU
+  python benchmarks/query_throughput.py --sizes 2016 --segments 64    # the loop's 64 segments
 Writes a JSON record with --json PATH.
 """
 
@@ -31,7 +38,8 @@ import time
 import jax
 import jax.numpy as jnp
 
-from infomax.query import bald, info_gain, info_gain_reference
+from infomax.query import (bald, bald_segments, info_gain, info_gain_reference,
+                           info_gain_segments, num_all_pairs, pair_indices)
 from infomax.query._batching import map_pairs
 from infomax.reward import MeanField, init_mean_field
 
@@ -52,6 +60,10 @@ def _parse():
                  help="pairs timed with the per-pair reference loop")
   p.add_argument("--ref-map-max", type=int, default=10_000,
                  help="largest N for which the lax.map'ed reference is timed")
+  p.add_argument("--segments", type=int, nargs="+", default=None,
+                 help="m, the segments the N pairs of the seg columns are drawn from: one per "
+                      "--sizes entry or one for all (default: the smallest m with "
+                      "m (m - 1) / 2 >= N)")
   p.add_argument("--repeats", type=int, default=3, help="timed calls per measurement")
   p.add_argument("--seed", type=int, default=0)
   p.add_argument("--json", default=None, help="write the results to this JSON file")
@@ -67,6 +79,28 @@ def _posterior(key, feature_size, hidden):
   rho = [jnp.log(jnp.expm1(jax.random.uniform(k, r.shape, minval=0.01, maxval=0.3)))
          for k, r in zip(keys, leaves)]
   return MeanField(mu=jax.tree.map(lambda m: 3.0 * m, q.mu), rho=jax.tree.unflatten(treedef, rho))
+
+
+def _min_segments(num_pairs):
+  """The smallest m with m (m - 1) / 2 >= N."""
+  m = 2
+  while num_all_pairs(m) < num_pairs:
+    m += 1
+  return m
+
+
+def _segments_per_size(args):
+  """m for each N of ``--sizes``."""
+  if args.segments is None:
+    return [_min_segments(n) for n in args.sizes]
+  if len(args.segments) not in (1, len(args.sizes)):
+    raise SystemExit(f"--segments: {len(args.segments)} values for {len(args.sizes)} sizes; "
+                     "give one, or one per size")
+  ms = args.segments * len(args.sizes) if len(args.segments) == 1 else args.segments
+  for n, m in zip(args.sizes, ms):
+    if num_all_pairs(m) < n:
+      raise SystemExit(f"--segments {m}: {num_all_pairs(m)} pairs, fewer than N = {n}")
+  return ms
 
 
 def _time(fn, *args, repeats):
@@ -92,6 +126,7 @@ def _temp_mib(compiled):
 
 def main():
   args = _parse()
+  segments_per_size = _segments_per_size(args)
   device = jax.devices()[0]
   header = {
       "device": f"{device.platform}: {device.device_kind} (x{jax.device_count()})",
@@ -100,6 +135,7 @@ def main():
       "command": "python " + " ".join(sys.argv),
       "T": args.segment_length, "D": args.feature_size, "hidden": args.hidden,
       "chunk_size": args.chunk_size, "estimator": args.estimator, "ref_pairs": args.ref_pairs,
+      "segments": dict(zip(args.sizes, segments_per_size)),
   }
   for k, v in header.items():
     print(f"# {k}: {v}")
@@ -110,7 +146,8 @@ def main():
   psi = jnp.float32(-10.0)
   step_size = 1.0 if args.estimator == "second_order" else 1e-4
   cols = ("N", "S", "IG pairs/s", "BALD pairs/s", "ref loop pairs/s", "ref map pairs/s",
-          "IG / ref loop", "IG / ref map", "IG temp MiB", "IG compile s")
+          "IG / ref loop", "IG / ref map", "IG temp MiB", "IG compile s", "seg m",
+          "IG seg pairs/s", "BALD seg pairs/s", "IG seg / IG", "IG seg temp MiB")
   print("| " + " | ".join(cols) + " |")
   print("|" + "---|" * len(cols))
   rows = []
@@ -125,7 +162,12 @@ def main():
     ref_map_fn = jax.jit(lambda q, p, k, s=s: map_pairs(
         lambda pair: info_gain_reference(q, pair, k, psi, num_samples=s, step_size=step_size,
                                          estimator=args.estimator), p, args.chunk_size))
-    for n in args.sizes:
+    ig_seg_fn = jax.jit(lambda q, x, i, k, s=s: info_gain_segments(
+        q, x, i, k, psi, num_samples=s, step_size=step_size, estimator=args.estimator,
+        chunk_size=args.chunk_size))
+    bald_seg_fn = jax.jit(lambda q, x, i, k, s=s: bald_segments(
+        q, x, i, k, psi, num_samples=s, chunk_size=args.chunk_size))
+    for n, m in zip(args.sizes, segments_per_size):
       pairs = jax.random.normal(k_pairs, (n, 2, args.segment_length, args.feature_size))
       ig_t, ig_compile, ig_c = _time(ig_fn, q, pairs, k_score, repeats=args.repeats)
       bald_t, _, _ = _time(bald_fn, q, pairs, k_score, repeats=args.repeats)
@@ -143,16 +185,24 @@ def main():
       if n <= args.ref_map_max:
         ref_map_t, _, _ = _time(ref_map_fn, q, pairs, k_score, repeats=args.repeats)
         ref_map_rate = n / ref_map_t
+      # The same N as pairs of m shared segments: the first N of all their pairs.
+      segments = jax.random.normal(k_pairs, (m, args.segment_length, args.feature_size))
+      index = pair_indices(k_pairs, m)[:n]
+      ig_seg_t, _, ig_seg_c = _time(ig_seg_fn, q, segments, index, k_score, repeats=args.repeats)
+      bald_seg_t, _, _ = _time(bald_seg_fn, q, segments, index, k_score, repeats=args.repeats)
       row = {"N": n, "S": s, "ig_pairs_per_s": n / ig_t, "bald_pairs_per_s": n / bald_t,
              "ref_loop_pairs_per_s": ref_rate, "ref_map_pairs_per_s": ref_map_rate,
              "ig_over_ref_loop": n / ig_t / ref_rate,
              "ig_over_ref_map": n / ig_t / ref_map_rate, "ig_temp_mib": _temp_mib(ig_c),
-             "ig_compile_s": ig_compile}
+             "ig_compile_s": ig_compile, "seg_m": m, "ig_seg_pairs_per_s": n / ig_seg_t,
+             "bald_seg_pairs_per_s": n / bald_seg_t, "ig_seg_over_ig": ig_t / ig_seg_t,
+             "ig_seg_temp_mib": _temp_mib(ig_seg_c)}
       rows.append(row)
       print(f"| {n} | {s} | {row['ig_pairs_per_s']:,.0f} | {row['bald_pairs_per_s']:,.0f} | "
             f"{ref_rate:,.0f} | {ref_map_rate:,.0f} | {row['ig_over_ref_loop']:,.1f}x | "
-            f"{row['ig_over_ref_map']:,.1f}x | {row['ig_temp_mib']:,.1f} | {ig_compile:.1f} |",
-            flush=True)
+            f"{row['ig_over_ref_map']:,.1f}x | {row['ig_temp_mib']:,.1f} | {ig_compile:.1f} | "
+            f"{m} | {row['ig_seg_pairs_per_s']:,.0f} | {row['bald_seg_pairs_per_s']:,.0f} | "
+            f"{row['ig_seg_over_ig']:,.1f}x | {row['ig_seg_temp_mib']:,.1f} |", flush=True)
       if args.json:
         with open(args.json, "w") as f:
           json.dump({**header, "num_params": num_params, "rows": rows}, f, indent=1)

@@ -269,8 +269,9 @@ class QueryConfig:
   num_samples: int = 8
   """infogain / bald: posterior samples S, shared by every pair and outcome."""
   chunk_size: int = 1024
-  """Pairs scored at once; infogain holds chunk_size * S * |theta| gradient entries. Large
-  chunks suit a GPU; on CPU one pair at a time (1) is fastest."""
+  """Pairs (and candidate segments) scored at once; infogain holds chunk_size * S * |theta|
+  gradient entries per chunk, besides the m * S * |theta| per-segment gradients of all m
+  candidates. Large chunks suit a GPU; on CPU one pair at a time (1) is fastest."""
   segment_length: int = 25
   """T, steps per segment."""
   num_candidates: int = 64

@@ -11,10 +11,12 @@ from jax.flatten_util import ravel_pytree
 
 from infomax.config import QueryConfig, RewardConfig
 from infomax.envs.point_nav import PointNav
-from infomax.query import (bald, cut_segments, ensemble_disagreement, fit_label_model,
-                           fit_log_tie, gradient_step_kl, info_gain, info_gain_reference,
-                           info_gain_terms, info_gain_terms_from_noise, kl_hessian_diag,
-                           label_outcomes, make_query_selector,
+from infomax.query import (bald, bald_segments, cut_segments, ensemble_disagreement,
+                           ensemble_disagreement_segments, fit_label_model, fit_log_tie,
+                           gather_pairs, gradient_step_kl, info_gain, info_gain_reference,
+                           info_gain_segments, info_gain_terms, info_gain_terms_from_noise,
+                           info_gain_terms_segments, kl_hessian_diag, label_outcomes,
+                           make_query_selector,
                            outcome_log_probs, outcome_scores, pair_indices, perturb,
                            posterior_noise,
                            random_scores, return_differences, second_order_kl, select_diverse,
@@ -276,6 +278,74 @@ def test_info_gain_nonnegative_and_zero_for_identical_segments(estimator, step_s
   assert np.all(np.asarray(mi[3:]) < 1e-6) and np.all(np.asarray(mi[:3]) > 1e-3)
 
 
+# Scores from shared segments: m = 5 segments of T = 4 steps, D = 3, and 6 of their 10 pairs in
+# a random order, half of them flipped (j, i); S = 4; chunks of 4, which divide neither m nor N
+# (and the same N, S and chunks as above: the gathered-pair scorers are compiled once).
+SEG_TERMS = jax.jit(info_gain_terms_segments, static_argnames=IG_STATIC)
+SEG_INFO_GAIN = jax.jit(info_gain_segments, static_argnames=IG_STATIC)
+SEG_BALD = jax.jit(bald_segments, static_argnames=("num_samples", "chunk_size"))
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2, 3, 4))
+def _segments_and_index(key, m=5, n=6, t=4, d=3):
+  k_seg, k_idx, k_flip = jax.random.split(key, 3)
+  index = pair_indices(k_idx, m, n)
+  flip = jax.random.bernoulli(k_flip, 0.5, (n, 1))
+  return jax.random.normal(k_seg, (m, t, d)), jnp.where(flip, index[:, ::-1], index)
+
+
+@pytest.mark.parametrize("estimator,step_size", ESTIMATORS)
+def test_info_gain_from_segments_equals_info_gain_on_gathered_pairs(estimator, step_size):
+  cache_sizes = []
+  for seed in range(2):
+    k_q, k_data, k_s = jax.random.split(jax.random.PRNGKey(20 + seed), 3)
+    (segments, index), psi = _segments_and_index(k_data), jnp.float32(math.log(0.5))
+    q = _posterior(k_q)
+    kw = dict(num_samples=4, step_size=step_size, estimator=estimator, chunk_size=4)
+    terms = SEG_TERMS(q, segments, index, k_s, psi, **kw)
+    expected = TERMS(q, gather_pairs(segments, index), k_s, psi, **kw)
+    assert _rel_err(terms.probs, expected.probs) < 1e-5
+    assert _rel_err(terms.kls, expected.kls) < 1e-5
+    assert np.min(np.asarray(jnp.sum(terms.probs * terms.kls, -1))) > 0.0
+    cache_sizes.append(SEG_TERMS._cache_size())
+  assert cache_sizes[1] == cache_sizes[0]  # new data, keys and posterior, no recompilation
+
+
+def test_bald_and_disagreement_from_segments_equal_them_on_gathered_pairs():
+  cache_sizes = []
+  for seed in range(2):
+    k_q, k_data, k_s, k_members = jax.random.split(jax.random.PRNGKey(30 + seed), 4)
+    (segments, index), psi = _segments_and_index(k_data), jnp.float32(0.0)
+    q = _posterior(k_q, std=1.0)
+    pairs = gather_pairs(segments, index)
+    mi = SEG_BALD(q, segments, index, k_s, psi, num_samples=4, chunk_size=4)
+    assert _rel_err(mi, BALD(q, pairs, k_s, psi, num_samples=4, chunk_size=4)) < 1e-5
+    assert np.min(np.asarray(mi)) > 0.0
+    cache_sizes.append(SEG_BALD._cache_size())
+    members = perturb(q, posterior_noise(q, k_members, 3))  # K = 3 networks, leaves [3, ...]
+    np.testing.assert_allclose(ensemble_disagreement_segments(members, segments, index, 4),
+                               ensemble_disagreement(members, pairs, 4), rtol=1e-5)
+  assert cache_sizes[1] == cache_sizes[0]
+
+
+@pytest.mark.parametrize("estimator,step_size", ESTIMATORS)
+def test_segment_scores_are_zero_for_identical_segments(estimator, step_size):
+  k_q, k_data, k_s = jax.random.split(jax.random.PRNGKey(40), 3)
+  (segments, _), psi = _segments_and_index(k_data), jnp.float32(0.0)
+  q = _posterior(k_q)
+  segments = segments.at[4].set(segments[1])  # segment 4 is a copy of segment 1
+  # Pair 0 is a segment with itself, pair 1 the copies, the rest distinct segments.
+  index = jnp.array([[3, 3], [1, 4], [0, 1], [2, 4], [3, 0], [1, 2]], jnp.int32)
+  ig = np.asarray(SEG_INFO_GAIN(q, segments, index, k_s, psi, num_samples=4,
+                                step_size=step_size, estimator=estimator, chunk_size=4))
+  # (i, i): d = R[i] - R[i] = 0 and grad d = G[i] - G[i] = 0 exactly, so every KL is 0.
+  assert ig[0] == 0.0
+  # The copies: d = 0 and grad d = 0 up to float32 rounding of two equal sums.
+  assert ig[1] < 1e-9 * ig[2:].min() and ig[2:].min() > 1e-3
+  mi = np.asarray(SEG_BALD(q, segments, index, k_s, psi, num_samples=4, chunk_size=4))
+  assert np.all(mi[:2] < 1e-6) and mi[2:].min() > 1e-3
+
+
 def test_info_gain_laws():
   k_q, k_p = jax.random.split(jax.random.PRNGKey(0))
   q, pairs, psi = _posterior(k_q), _pairs(k_p, 6), jnp.float32(-10.0)
@@ -517,6 +587,11 @@ def test_query_selector_round(scheme, model):
     label_model = jax.jit(selector.fit_label_model)(params, buf, k_fit)
     assert -10.0 < float(label_model.log_tie) < 5.0  # one tie in two labels
   query = jax.jit(selector.select)(params, label_model, candidates, k_sel)
+  # select scores the pairs from the shared segments: the scores and the selection of ``score``
+  # on the gathered pairs.
+  scores = jax.jit(selector.score)(params, label_model, gather_pairs(seg, candidates.pairs), k_sel)
+  assert _rel_err(query.score, scores[query.index]) < 1e-5
+  np.testing.assert_array_equal(query.index, select_top(scores, candidates.pairs, 3)[0])
   assert bool(query.valid.all())
   assert len({tuple(sorted(p)) for p in np.asarray(query.pairs)}) == 3
   assert np.all(np.diff(np.asarray(query.score)) <= 0)

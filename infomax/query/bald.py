@@ -8,6 +8,9 @@ samples theta_s ~ q(theta; phi). This is the quantity the one-step KL of ``info_
 approximates: the expected KL from posterior to updated posterior is the mutual information.
 Only forward passes are needed. 0 <= I <= log 3 for three outcomes (Jensen; the entropy of a
 three-way distribution is at most log 3).
+
+When the N candidates are pairs of m segments, ``bald_segments`` runs the forward passes once
+per segment: R [m, S] (``label_model.segment_returns``), then d_s = R[i, s] - R[j, s] per pair.
 """
 
 from __future__ import annotations
@@ -16,7 +19,8 @@ import jax
 import jax.numpy as jnp
 
 from infomax.query._batching import map_pairs
-from infomax.query.label_model import outcome_log_probs, return_differences
+from infomax.query.label_model import (index_difference, outcome_log_probs, return_differences,
+                                       segment_returns)
 from infomax.query.posterior import perturb, posterior_noise
 from infomax.reward import bnn
 from infomax.types import PRNGKey
@@ -65,3 +69,33 @@ def bald(q: bnn.MeanField, pairs: jax.Array, key: PRNGKey, log_tie: jax.Array, *
     return mutual_information(outcome_log_probs(return_differences(thetas, pair), log_tie))
 
   return map_pairs(score, pairs, chunk_size)
+
+
+def bald_segments(q: bnn.MeanField, segments: jax.Array, index: jax.Array, key: PRNGKey,
+                  log_tie: jax.Array, *, num_samples: int, chunk_size: int = 1024) -> jax.Array:
+  """``bald`` of the pairs ``segments[index]``, from each segment's returns, nats, [N].
+
+  The returns R(sigma_i; theta_s) [m, S] are computed once (``chunk_size`` segments at a time),
+  then a pair (i, j) has d_s = R[i, s] - R[j, s]: m forward passes per sample instead of N over
+  two segments. Equal to ``bald(q, segments[index], ...)`` up to float rounding, with the same
+  posterior samples for the same key.
+
+  Args:
+    q: the reward posterior.
+    segments: the candidate segments [m, T, D].
+    index: the pairs as segment indices [N, 2] int32.
+    key: PRNG key of the posterior samples.
+    log_tie: psi of the label model, scalar.
+    num_samples: S, static.
+    chunk_size: segments, then pairs, per chunk, static.
+
+  Returns:
+    Mutual information per pair, [N], in [0, log 3].
+  """
+  returns = segment_returns(perturb(q, posterior_noise(q, key, num_samples)), segments,
+                            chunk_size)                               # [m, S]
+
+  def score(ij):
+    return mutual_information(outcome_log_probs(index_difference(returns, ij), log_tie))
+
+  return map_pairs(score, index, chunk_size)

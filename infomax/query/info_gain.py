@@ -38,6 +38,19 @@ The fast path (``info_gain``) scores pairs in chunks of ``chunk_size`` (a ``lax.
 chunks of a ``vmap``): at most chunk_size * S * |theta| gradient entries exist at once, never
 [N, |phi|]. ``info_gain_reference``
 is the plain per-pair, per-outcome autodiff of the same quantity, kept as the test oracle.
+
+When the N candidates are pairs of m segments (the loop's N = m (m - 1) / 2),
+``info_gain_segments`` takes the segments [m, T, D] and the pairs' indices [N, 2] instead. d is
+linear in the two returns, so
+
+    d(theta_s) = R_s(sigma^i) - R_s(sigma^j),   grad_theta d(theta_s) = G_s(sigma^i) - G_s(sigma^j),
+
+with G_s(sigma) = grad_theta R(sigma; theta_s): one backward pass per segment and sample (m S in
+all) gives R [m, S] and G [m, S, |theta|], and each pair only gathers two rows of them before the
+same per-pair arithmetic as above (two [3, S] x [S, |theta|] products and the KL). Per sample
+that is m backward passes over T steps instead of N over 2T, m / (2N) of the backward work
+(1 / (m - 1) for all pairs: 1/63 at m = 64), at the cost of holding G, m * S * |theta| entries,
+at once. The scores equal ``info_gain`` on the gathered pairs up to float rounding.
 """
 
 from __future__ import annotations
@@ -50,8 +63,9 @@ from jax.flatten_util import ravel_pytree
 
 from infomax.config import IG_ESTIMATORS
 from infomax.query._batching import map_pairs
-from infomax.query.label_model import (outcome_log_probs, outcome_scores, predictive_log_probs,
-                                       return_difference, return_differences)
+from infomax.query.label_model import (index_difference, outcome_log_probs, outcome_scores,
+                                       predicted_return, predictive_log_probs, return_difference,
+                                       return_differences)
 from infomax.query.posterior import perturb, posterior_noise
 from infomax.reward import bnn, networks
 from infomax.types import PRNGKey
@@ -163,17 +177,24 @@ def _ravel_samples(tree) -> jax.Array:
   return jnp.concatenate([leaf.reshape(leaf.shape[0], -1) for leaf in leaves], axis=1)
 
 
-def _pair_terms(thetas: networks.Params, q_flat: bnn.MeanField, eps_flat: jax.Array,
-                pair: jax.Array, log_tie: jax.Array, step_size: float,
-                estimator: str) -> tuple[jax.Array, jax.Array]:
-  """(probs [3], kls [3]) of one pair [2, T, D], from one backward pass per posterior sample.
+def _flat_posterior(q: bnn.MeanField,
+                    eps: networks.Params) -> tuple[networks.Params, bnn.MeanField, jax.Array]:
+  """The S samples theta_s (params-shaped, leaves [S, ...]), phi as flat [|theta|] vectors and
+  eps as one [S, |theta|] array: what every pair's terms are computed from."""
+  q_flat = bnn.MeanField(mu=ravel_pytree(q.mu)[0], rho=ravel_pytree(q.rho)[0])
+  return perturb(q, eps), q_flat, _ravel_samples(eps)
 
-  After the backward passes everything is on flat [|theta|] vectors (``q_flat``, ``eps_flat``
-  [S, |theta|]): the same arithmetic as on the params pytree, in far fewer operations to compile.
+
+def _terms_from_gradients(q_flat: bnn.MeanField, eps_flat: jax.Array, d: jax.Array,
+                          grad_d: jax.Array, log_tie: jax.Array, step_size: float,
+                          estimator: str) -> tuple[jax.Array, jax.Array]:
+  """(probs [3], kls [3]) of one pair from d(theta_s) [S] and grad_theta d(theta_s) [S, |theta|].
+
+  Everything here is on flat [|theta|] vectors (``q_flat``, ``eps_flat`` [S, |theta|]): the same
+  arithmetic as on the params pytree, in far fewer operations to compile. With
+  w_mu,s = c_mu(d_s) / S, A = w grad_d and B = w (grad_d * eps), both [3, |theta|].
   """
   num_samples = eps_flat.shape[0]
-  d, grad_d = jax.vmap(jax.value_and_grad(return_difference), in_axes=(0, None))(thetas, pair)
-  grad_d = _ravel_samples(grad_d)                                     # [S, |theta|]
   probs = jnp.exp(predictive_log_probs(d, log_tie))                   # [3]
   weights = outcome_scores(d, log_tie).T / num_samples                # [3, S]: c_mu(d_s) / S
   g_mu = weights @ grad_d                                             # [3, |theta|]
@@ -181,6 +202,24 @@ def _pair_terms(thetas: networks.Params, q_flat: bnn.MeanField, eps_flat: jax.Ar
   kl_fn = _kl_fn(estimator)
   kls = jax.vmap(lambda g: kl_fn(q_flat, g, step_size))(bnn.MeanField(mu=g_mu, rho=g_rho))
   return probs, kls
+
+
+def _pair_terms(thetas: networks.Params, q_flat: bnn.MeanField, eps_flat: jax.Array,
+                pair: jax.Array, log_tie: jax.Array, step_size: float,
+                estimator: str) -> tuple[jax.Array, jax.Array]:
+  """(probs [3], kls [3]) of one pair [2, T, D], from one backward pass per posterior sample."""
+  d, grad_d = jax.vmap(jax.value_and_grad(return_difference), in_axes=(0, None))(thetas, pair)
+  return _terms_from_gradients(q_flat, eps_flat, d, _ravel_samples(grad_d), log_tie, step_size,
+                               estimator)
+
+
+def _segment_gradients(thetas: networks.Params,
+                       segment: jax.Array) -> tuple[jax.Array, jax.Array]:
+  """R(sigma; theta_s) [S] and G_s = grad_theta R(sigma; theta_s) [S, |theta|] of one segment
+  [T, D]: one backward pass per posterior sample."""
+  returns, grads = jax.vmap(jax.value_and_grad(predicted_return), in_axes=(0, None))(thetas,
+                                                                                     segment)
+  return returns, _ravel_samples(grads)
 
 
 def info_gain_terms_from_noise(q: bnn.MeanField, eps: networks.Params, pairs: jax.Array,
@@ -205,12 +244,58 @@ def info_gain_terms_from_noise(q: bnn.MeanField, eps: networks.Params, pairs: ja
     ValueError: for an unknown estimator.
   """
   _kl_fn(estimator)  # Fail on an unknown estimator before tracing.
-  thetas = perturb(q, eps)
-  q_flat = bnn.MeanField(mu=ravel_pytree(q.mu)[0], rho=ravel_pytree(q.rho)[0])
-  eps_flat = _ravel_samples(eps)
+  thetas, q_flat, eps_flat = _flat_posterior(q, eps)
   probs, kls = map_pairs(
       lambda pair: _pair_terms(thetas, q_flat, eps_flat, pair, log_tie, step_size, estimator),
       pairs, chunk_size)
+  return InfoGainTerms(probs=probs, kls=kls)
+
+
+def info_gain_terms_from_segments(q: bnn.MeanField, eps: networks.Params, segments: jax.Array,
+                                  index: jax.Array, log_tie: jax.Array, *, step_size: float,
+                                  estimator: str = "second_order",
+                                  chunk_size: int = 1024) -> InfoGainTerms:
+  """``info_gain_terms_from_noise`` of the pairs ``segments[index]``, one backward pass per
+  segment and sample instead of one per pair and sample.
+
+  d is linear in the two returns, so grad_theta d(theta_s) = G_s(sigma^i) - G_s(sigma^j) with
+  G_s(sigma) = grad_theta R(sigma; theta_s). The returns R [m, S] and gradients G [m, S, |theta|]
+  of the m segments are computed first (``chunk_size`` segments at a time), then every pair
+  (i, j) takes d_s = R[i, s] - R[j, s] and grad d = G[i] - G[j] and goes on as on gathered
+  pairs. The result equals ``info_gain_terms_from_noise(q, eps, segments[index], ...)`` up to
+  float rounding (a pair (i, i) of a segment with itself gives d = 0 and grad d = 0 exactly),
+  with m backward passes per sample over one segment each instead of N over two.
+
+  Memory: G holds m * S * |theta| entries at once, bounded by the static m (e.g. 64 * 8 * 4545 =
+  2.3M floats, 9.3 MB in float32); each chunk of pairs adds chunk_size * S * |theta| more for
+  the gathered G[i] - G[j] (and each chunk of segments as much for its backward passes).
+
+  Args:
+    q: the reward posterior ``MeanField``.
+    eps: the noise, params-shaped, every leaf [S, ...] (``posterior_noise``).
+    segments: the candidate segments [m, T, D].
+    index: the pairs as segment indices [N, 2] int32 (column 0 is sigma^1, the "left" one).
+    log_tie: psi of the label model, scalar.
+    step_size: lambda > 0 (a float or a traced scalar).
+    estimator: ``second_order`` or ``exact``, static.
+    chunk_size: segments, then pairs, per chunk, static.
+
+  Returns:
+    ``InfoGainTerms`` with probs [N, 3] and kls [N, 3].
+
+  Raises:
+    ValueError: for an unknown estimator.
+  """
+  _kl_fn(estimator)  # Fail on an unknown estimator before tracing.
+  thetas, q_flat, eps_flat = _flat_posterior(q, eps)
+  returns, grads = map_pairs(lambda segment: _segment_gradients(thetas, segment), segments,
+                             chunk_size)                              # [m, S], [m, S, |theta|]
+
+  def pair_terms(ij):
+    return _terms_from_gradients(q_flat, eps_flat, index_difference(returns, ij),
+                                 index_difference(grads, ij), log_tie, step_size, estimator)
+
+  probs, kls = map_pairs(pair_terms, index, chunk_size)
   return InfoGainTerms(probs=probs, kls=kls)
 
 
@@ -253,6 +338,52 @@ def info_gain(q: bnn.MeanField, pairs: jax.Array, key: PRNGKey, log_tie: jax.Arr
   """
   terms = info_gain_terms(q, pairs, key, log_tie, num_samples=num_samples, step_size=step_size,
                           estimator=estimator, chunk_size=chunk_size)
+  return jnp.sum(terms.probs * terms.kls, axis=-1)
+
+
+def info_gain_terms_segments(q: bnn.MeanField, segments: jax.Array, index: jax.Array,
+                             key: PRNGKey, log_tie: jax.Array, *, num_samples: int,
+                             step_size: float, estimator: str = "second_order",
+                             chunk_size: int = 1024) -> InfoGainTerms:
+  """``info_gain_terms`` of the pairs ``segments[index]``, from per-segment gradients.
+
+  The same posterior samples as ``info_gain_terms`` with the same key; see
+  ``info_gain_terms_from_segments`` for the method and its memory.
+
+  Args:
+    q: the reward posterior ``MeanField``.
+    segments: the candidate segments [m, T, D].
+    index: the pairs as segment indices [N, 2] int32 (column 0 is sigma^1, the "left" one).
+    key: PRNG key of the posterior samples.
+    log_tie: psi of the label model, scalar.
+    num_samples: S, static.
+    step_size: lambda > 0 (a float or a traced scalar).
+    estimator: ``second_order`` or ``exact``, static.
+    chunk_size: segments, then pairs, per chunk, static.
+
+  Returns:
+    ``InfoGainTerms`` with probs [N, 3] and kls [N, 3].
+
+  Raises:
+    ValueError: for an unknown estimator.
+  """
+  return info_gain_terms_from_segments(q, posterior_noise(q, key, num_samples), segments, index,
+                                       log_tie, step_size=step_size, estimator=estimator,
+                                       chunk_size=chunk_size)
+
+
+def info_gain_segments(q: bnn.MeanField, segments: jax.Array, index: jax.Array, key: PRNGKey,
+                       log_tie: jax.Array, *, num_samples: int, step_size: float,
+                       estimator: str = "second_order", chunk_size: int = 1024) -> jax.Array:
+  """``info_gain`` of the pairs ``segments[index]`` (segments [m, T, D], index [N, 2]), nats, [N].
+
+  Equal to ``info_gain(q, segments[index], ...)`` up to float rounding, with one backward pass
+  per segment and sample instead of one per pair and sample; see
+  ``info_gain_terms_from_segments``.
+  """
+  terms = info_gain_terms_segments(q, segments, index, key, log_tie, num_samples=num_samples,
+                                   step_size=step_size, estimator=estimator,
+                                   chunk_size=chunk_size)
   return jnp.sum(terms.probs * terms.kls, axis=-1)
 
 

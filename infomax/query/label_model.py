@@ -178,9 +178,14 @@ def fit_log_tie(diffs: jax.Array, outcomes: jax.Array, valid: jax.Array, *, log_
   return psi
 
 
+def predicted_return(theta: networks.Params, segments: jax.Array) -> jax.Array:
+  """R(sigma; theta) = sum_t r_hat(sigma_t; theta): segments [..., T, D] -> returns [...]."""
+  return preference.segment_return(networks.apply_mlp(theta, segments))
+
+
 def return_difference(theta: networks.Params, pairs: jax.Array) -> jax.Array:
   """d(theta) = R(sigma^1; theta) - R(sigma^2; theta): pairs [..., 2, T, D] -> [...]."""
-  returns = preference.segment_return(networks.apply_mlp(theta, pairs))
+  returns = predicted_return(theta, pairs)
   return returns[..., 0] - returns[..., 1]
 
 
@@ -190,6 +195,31 @@ def return_differences(thetas: networks.Params, pairs: jax.Array) -> jax.Array:
   Both segments of a pair are scored by the same theta_s.
   """
   return jax.vmap(return_difference, in_axes=(0, None))(thetas, pairs)
+
+
+def segment_returns(thetas: networks.Params, segments: jax.Array,
+                    chunk_size: int = 1024) -> jax.Array:
+  """R(sigma_i; theta_s) of m segments under S parameter draws, ``chunk_size`` segments at a time.
+
+  The pair scorers' shared part when the N candidate pairs are drawn from m segments: the
+  difference of a pair (i, j) under theta_s is then R[i, s] - R[j, s], and m forward passes per
+  draw serve all N pairs.
+
+  Args:
+    thetas: parameters, leading axis [S] on every leaf.
+    segments: [m, T, D].
+    chunk_size: segments per chunk, static (``map_pairs``).
+
+  Returns:
+    Returns [m, S].
+  """
+  return map_pairs(lambda segment: jax.vmap(predicted_return, in_axes=(0, None))(thetas, segment),
+                   segments, chunk_size)
+
+
+def index_difference(returns: jax.Array, index: jax.Array) -> jax.Array:
+  """d = R[i] - R[j] of one pair of segment indices: returns [m, ...], index [2] -> [...]."""
+  return returns[index[0]] - returns[index[1]]
 
 
 def fit_label_model(q: bnn.MeanField, buffer: LabelBuffer, key: PRNGKey, *, num_samples: int,

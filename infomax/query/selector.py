@@ -19,9 +19,10 @@ import jax.numpy as jnp
 from infomax.config import QueryConfig, RewardConfig
 from infomax.query import candidates as cand
 from infomax.query import label_model as lm
-from infomax.query.bald import bald
-from infomax.query.baselines import ensemble_disagreement, random_scores
-from infomax.query.info_gain import info_gain
+from infomax.query.bald import bald, bald_segments
+from infomax.query.baselines import (ensemble_disagreement, ensemble_disagreement_segments,
+                                     random_scores)
+from infomax.query.info_gain import info_gain, info_gain_segments
 from infomax.reward.buffer import LabelBuffer
 from infomax.types import PRNGKey, Transition
 
@@ -75,13 +76,18 @@ class QuerySelector(NamedTuple):
       buffer's labels (bnn schemes; the initial model otherwise).
     propose: ``(rollout Transition[T_roll, B], key) -> Candidates``: m segments and N pairs.
     score: ``(params, label_model, pairs [N, 2, T, D], key) -> [N]``, higher is more worth a label.
-    select: ``(params, label_model, candidates, key) -> Query``: score and keep the top t.
+    score_segments: ``(params, label_model, segments [m, T, D], index [N, 2], key) -> [N]``: the
+      scores of the pairs ``segments[index]``, equal to ``score`` on them up to float rounding,
+      from per-segment returns (and gradients, for infogain) shared by all pairs of a segment.
+    select: ``(params, label_model, candidates, key) -> Query``: score (``score_segments``) and
+      keep the top t.
   """
 
   init_label_model: Callable[[], lm.LabelModel]
   fit_label_model: Callable[[Any, LabelBuffer, PRNGKey], lm.LabelModel]
   propose: Callable[[Transition, PRNGKey], Candidates]
   score: Callable[[Any, lm.LabelModel, jax.Array, PRNGKey], jax.Array]
+  score_segments: Callable[[Any, lm.LabelModel, jax.Array, jax.Array, PRNGKey], jax.Array]
   select: Callable[[Any, lm.LabelModel, Candidates, PRNGKey], Query]
 
 
@@ -125,10 +131,21 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
       return ensemble_disagreement(params, pairs, cfg.chunk_size)
     return random_scores(key, pairs.shape[0])
 
+  def score_segments(params, label_model, segments, index, key):
+    if cfg.scheme == "infogain":
+      return info_gain_segments(params, segments, index, key, label_model.log_tie,
+                                num_samples=cfg.num_samples, step_size=cfg.step_size,
+                                estimator=cfg.estimator, chunk_size=cfg.chunk_size)
+    if cfg.scheme == "bald":
+      return bald_segments(params, segments, index, key, label_model.log_tie,
+                           num_samples=cfg.num_samples, chunk_size=cfg.chunk_size)
+    if cfg.scheme == "ensemble":
+      return ensemble_disagreement_segments(params, segments, index, cfg.chunk_size)
+    return random_scores(key, index.shape[0])
+
   def select(params, label_model, candidates, key):
     segments = candidates.segments
-    scores = score(params, label_model, cand.gather_pairs(segments.features, candidates.pairs),
-                   key)
+    scores = score_segments(params, label_model, segments.features, candidates.pairs, key)
     if cfg.segment_reuse_penalty < 1:
       index, valid = cand.select_diverse(scores, candidates.pairs, cfg.top_t,
                                          cfg.num_candidates, cfg.segment_reuse_penalty)
@@ -141,4 +158,5 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
                  true_reward1=segments.true_reward[i], true_reward2=segments.true_reward[j])
 
   return QuerySelector(init_label_model=init_label_model, fit_label_model=fit_label_model,
-                       propose=propose, score=score, select=select)
+                       propose=propose, score=score, score_segments=score_segments,
+                       select=select)
