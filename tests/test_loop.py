@@ -94,8 +94,11 @@ def test_cli_kill9_and_resume_is_bit_identical(tmp_path):
   assert done and done[-1] < 8, done  # killed mid-run
   subprocess.run([sys.executable, "-m", "infomax.run", "--resume", str(b), "--no-progress"], check=True,
                  capture_output=True, timeout=600)
-  ra = [json.loads(l) for l in open(a / "metrics.jsonl")]
-  rb = [json.loads(l) for l in open(b / "metrics.jsonl")]
+  # Everything but the wall clock of each row (``wall_s``) must be bit-identical.
+  untimed = lambda r: {k: v for k, v in r.items() if k != "wall_s"}  # noqa: E731
+  ra = [untimed(json.loads(l)) for l in open(a / "metrics.jsonl")]
+  rb = [untimed(json.loads(l)) for l in open(b / "metrics.jsonl")]
+  assert all("wall_s" in json.loads(l) for l in open(b / "metrics.jsonl"))
   assert [r["cycle"] for r in rb] == list(range(1, 9))
   assert ra == rb
   sa, sb = json.load(open(a / "summary.json")), json.load(open(b / "summary.json"))
