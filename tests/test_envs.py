@@ -70,7 +70,9 @@ def test_registry_errors_name_valid_choices():
   assert set(ENV_NAMES) == {"point_nav", "reacher", "hopper", "pendulum"}
 
 
-@pytest.mark.parametrize("name,brax_name", [("reacher", "reacher"), ("hopper", "hopper"),
+# Hopper's MJX step compiles longest (76 s on one core): slow, run by .ci/run after the default set.
+@pytest.mark.parametrize("name,brax_name", [("reacher", "reacher"),
+                                            pytest.param("hopper", "hopper", marks=pytest.mark.slow),
                                             ("pendulum", "inverted_pendulum")])
 def test_mjx_envs_step_under_jit_vmap(name, brax_name):
   env = make_env(name, episode_length=4)

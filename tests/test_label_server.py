@@ -236,6 +236,7 @@ def _cli(*args, **kw):
                         text=True, timeout=900, **kw)
 
 
+@pytest.mark.slow  # 63 s on one core; .ci/run runs the slow set after the default one.
 def test_human_loop_times_out_then_resumes_with_answers_over_http(tmp_path):
   out = tmp_path / "run"
   # Nobody answers: the first round (cycle 0) waits 1 s, then the run saves and stops.

@@ -43,7 +43,8 @@ def _learn(goal, seed=0):
           float(greedy["final_distance"].mean()), float(np.linalg.norm(peak - np.asarray(goal))))
 
 
-@pytest.mark.parametrize("goal", [(-1.5, 1.5), (1.0, -1.5)])
+# The moved goal is marked slow (80 s on one core): the default run skips it, .ci/run runs it.
+@pytest.mark.parametrize("goal", [(-1.5, 1.5), pytest.param((1.0, -1.5), marks=pytest.mark.slow)])
 def test_point_nav_learns_from_200_oracle_labels(goal):
   ret, random_ret, final_distance, peak_distance = _learn(goal)
   start = float(np.linalg.norm(np.asarray(goal)))
