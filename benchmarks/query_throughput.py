@@ -11,17 +11,24 @@ compiled program's temporary memory, which does not grow with N.
 
 "seg" columns: the same N pairs drawn from m shared segments, as the preference loop draws them
 (all pairs, or the first N of all pairs, of m random segments [m, T, D]), scored by the segment
-path (``info_gain_segments`` / ``bald_segments``: one backward pass per segment and sample, then
-per pair grad d = G[i] - G[j]). m is ``--segments`` (one per N, or one for all), by default the
-smallest m with m (m - 1) / 2 >= N.
+path (``info_gain_segments`` / ``bald_segments``: one backward pass per segment and sample).
+"IG seg" is its default method (second_order: ``gram``, each pair's KL an S x S quadratic form
+in one Gram matrix of the m S scaled gradients; exact: ``gather``), "IG seg gather" the
+per-pair path grad d = G[i] - G[j] with two [3, S] x [S, |theta|] products per pair, in the same
+run. m is ``--segments`` (one per N, or one for all), by default the smallest m with
+m (m - 1) / 2 >= N.
 
 Timings are after compilation: the median of ``--repeats`` calls, each ending in
-``block_until_ready``. The per-pair reference is timed on ``--ref-pairs`` pairs.
+``block_until_ready``. The per-pair reference is timed on ``--ref-pairs`` pairs. The
+independent-pairs columns (IG, BALD, ref loop, ref map) are skipped ("-") above ``--pairs-max``
+pairs (on CPU the independent-pairs IG at N = 100,000 and S = 8 takes minutes per call).
 
 Usage:
   python benchmarks/query_throughput.py                          # GPU: N 1e3..1e5, S 1, 8, 32
   python benchmarks/query_throughput.py --sizes 1000 --samples 1 8 --chunk-size 64   # CPU
   python benchmarks/query_throughput.py --sizes 2016 --segments 64    # the loop's 64 segments
+  python benchmarks/query_throughput.py --sizes 2016 100000 --samples 8 --chunk-size 16 \
+      --pairs-max 2016          # CPU: seg columns only at N = 100,000 (m = 448)
 Writes a JSON record with --json PATH.
 """
 
@@ -60,6 +67,9 @@ def _parse():
                  help="pairs timed with the per-pair reference loop")
   p.add_argument("--ref-map-max", type=int, default=10_000,
                  help="largest N for which the lax.map'ed reference is timed")
+  p.add_argument("--pairs-max", type=int, default=None,
+                 help="largest N for which the independent-pairs columns (IG, BALD, ref loop, "
+                      "ref map) are timed (default: every N); the seg columns are always timed")
   p.add_argument("--segments", type=int, nargs="+", default=None,
                  help="m, the segments the N pairs of the seg columns are drawn from: one per "
                       "--sizes entry or one for all (default: the smallest m with "
@@ -124,6 +134,11 @@ def _temp_mib(compiled):
     return float("nan")
 
 
+def _fmt(value, spec=",.0f", suffix=""):
+  """A table cell: '-' for a column not measured (NaN)."""
+  return "-" if value != value else f"{value:{spec}}{suffix}"
+
+
 def main():
   args = _parse()
   segments_per_size = _segments_per_size(args)
@@ -135,7 +150,7 @@ def main():
       "command": "python " + " ".join(sys.argv),
       "T": args.segment_length, "D": args.feature_size, "hidden": args.hidden,
       "chunk_size": args.chunk_size, "estimator": args.estimator, "ref_pairs": args.ref_pairs,
-      "segments": dict(zip(args.sizes, segments_per_size)),
+      "pairs_max": args.pairs_max, "segments": dict(zip(args.sizes, segments_per_size)),
   }
   for k, v in header.items():
     print(f"# {k}: {v}")
@@ -147,9 +162,11 @@ def main():
   step_size = 1.0 if args.estimator == "second_order" else 1e-4
   cols = ("N", "S", "IG pairs/s", "BALD pairs/s", "ref loop pairs/s", "ref map pairs/s",
           "IG / ref loop", "IG / ref map", "IG temp MiB", "IG compile s", "seg m",
-          "IG seg pairs/s", "BALD seg pairs/s", "IG seg / IG", "IG seg temp MiB")
+          "IG seg pairs/s", "IG seg gather pairs/s", "BALD seg pairs/s", "IG seg / IG",
+          "IG seg / seg gather", "IG seg temp MiB", "IG seg gather temp MiB")
   print("| " + " | ".join(cols) + " |")
   print("|" + "---|" * len(cols))
+  nan = float("nan")
   rows = []
   for s in args.samples:
     ig_fn = jax.jit(lambda q, p, k, s=s: info_gain(
@@ -162,47 +179,63 @@ def main():
     ref_map_fn = jax.jit(lambda q, p, k, s=s: map_pairs(
         lambda pair: info_gain_reference(q, pair, k, psi, num_samples=s, step_size=step_size,
                                          estimator=args.estimator), p, args.chunk_size))
+    # The segment path as the selector calls it (its default method), and by gathering.
     ig_seg_fn = jax.jit(lambda q, x, i, k, s=s: info_gain_segments(
         q, x, i, k, psi, num_samples=s, step_size=step_size, estimator=args.estimator,
         chunk_size=args.chunk_size))
+    ig_gather_fn = jax.jit(lambda q, x, i, k, s=s: info_gain_segments(
+        q, x, i, k, psi, num_samples=s, step_size=step_size, estimator=args.estimator,
+        chunk_size=args.chunk_size, method="gather"))
     bald_seg_fn = jax.jit(lambda q, x, i, k, s=s: bald_segments(
         q, x, i, k, psi, num_samples=s, chunk_size=args.chunk_size))
     for n, m in zip(args.sizes, segments_per_size):
-      pairs = jax.random.normal(k_pairs, (n, 2, args.segment_length, args.feature_size))
-      ig_t, ig_compile, ig_c = _time(ig_fn, q, pairs, k_score, repeats=args.repeats)
-      bald_t, _, _ = _time(bald_fn, q, pairs, k_score, repeats=args.repeats)
-      # The per-pair reference: one jitted call per pair from Python.
-      r = min(args.ref_pairs, n)
-      ref_c = ref_fn.lower(q, pairs[0], k_score).compile()
-      jax.block_until_ready(ref_c(q, pairs[0], k_score))
-      ref_times = []
-      for _ in range(args.repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready([ref_c(q, pairs[i], k_score) for i in range(r)])
-        ref_times.append(time.perf_counter() - t0)
-      ref_rate = r / statistics.median(ref_times)
-      ref_map_rate = float("nan")
-      if n <= args.ref_map_max:
-        ref_map_t, _, _ = _time(ref_map_fn, q, pairs, k_score, repeats=args.repeats)
-        ref_map_rate = n / ref_map_t
+      ig_rate = bald_rate = ref_rate = ref_map_rate = ig_temp = ig_compile = nan
+      if args.pairs_max is None or n <= args.pairs_max:
+        pairs = jax.random.normal(k_pairs, (n, 2, args.segment_length, args.feature_size))
+        ig_t, ig_compile, ig_c = _time(ig_fn, q, pairs, k_score, repeats=args.repeats)
+        ig_rate, ig_temp = n / ig_t, _temp_mib(ig_c)
+        bald_t, _, _ = _time(bald_fn, q, pairs, k_score, repeats=args.repeats)
+        bald_rate = n / bald_t
+        # The per-pair reference: one jitted call per pair from Python.
+        r = min(args.ref_pairs, n)
+        ref_c = ref_fn.lower(q, pairs[0], k_score).compile()
+        jax.block_until_ready(ref_c(q, pairs[0], k_score))
+        ref_times = []
+        for _ in range(args.repeats):
+          t0 = time.perf_counter()
+          jax.block_until_ready([ref_c(q, pairs[i], k_score) for i in range(r)])
+          ref_times.append(time.perf_counter() - t0)
+        ref_rate = r / statistics.median(ref_times)
+        if n <= args.ref_map_max:
+          ref_map_t, _, _ = _time(ref_map_fn, q, pairs, k_score, repeats=args.repeats)
+          ref_map_rate = n / ref_map_t
+        del pairs
       # The same N as pairs of m shared segments: the first N of all their pairs.
       segments = jax.random.normal(k_pairs, (m, args.segment_length, args.feature_size))
       index = pair_indices(k_pairs, m)[:n]
       ig_seg_t, _, ig_seg_c = _time(ig_seg_fn, q, segments, index, k_score, repeats=args.repeats)
+      ig_gather_t, _, ig_gather_c = _time(ig_gather_fn, q, segments, index, k_score,
+                                          repeats=args.repeats)
       bald_seg_t, _, _ = _time(bald_seg_fn, q, segments, index, k_score, repeats=args.repeats)
-      row = {"N": n, "S": s, "ig_pairs_per_s": n / ig_t, "bald_pairs_per_s": n / bald_t,
+      row = {"N": n, "S": s, "ig_pairs_per_s": ig_rate, "bald_pairs_per_s": bald_rate,
              "ref_loop_pairs_per_s": ref_rate, "ref_map_pairs_per_s": ref_map_rate,
-             "ig_over_ref_loop": n / ig_t / ref_rate,
-             "ig_over_ref_map": n / ig_t / ref_map_rate, "ig_temp_mib": _temp_mib(ig_c),
-             "ig_compile_s": ig_compile, "seg_m": m, "ig_seg_pairs_per_s": n / ig_seg_t,
-             "bald_seg_pairs_per_s": n / bald_seg_t, "ig_seg_over_ig": ig_t / ig_seg_t,
-             "ig_seg_temp_mib": _temp_mib(ig_seg_c)}
+             "ig_over_ref_loop": ig_rate / ref_rate, "ig_over_ref_map": ig_rate / ref_map_rate,
+             "ig_temp_mib": ig_temp, "ig_compile_s": ig_compile, "seg_m": m,
+             "ig_seg_pairs_per_s": n / ig_seg_t, "ig_seg_gather_pairs_per_s": n / ig_gather_t,
+             "bald_seg_pairs_per_s": n / bald_seg_t, "ig_seg_over_ig": n / ig_seg_t / ig_rate,
+             "ig_seg_over_seg_gather": ig_gather_t / ig_seg_t,
+             "ig_seg_temp_mib": _temp_mib(ig_seg_c),
+             "ig_seg_gather_temp_mib": _temp_mib(ig_gather_c)}
       rows.append(row)
-      print(f"| {n} | {s} | {row['ig_pairs_per_s']:,.0f} | {row['bald_pairs_per_s']:,.0f} | "
-            f"{ref_rate:,.0f} | {ref_map_rate:,.0f} | {row['ig_over_ref_loop']:,.1f}x | "
-            f"{row['ig_over_ref_map']:,.1f}x | {row['ig_temp_mib']:,.1f} | {ig_compile:.1f} | "
-            f"{m} | {row['ig_seg_pairs_per_s']:,.0f} | {row['bald_seg_pairs_per_s']:,.0f} | "
-            f"{row['ig_seg_over_ig']:,.1f}x | {row['ig_seg_temp_mib']:,.1f} |", flush=True)
+      print(f"| {n} | {s} | {_fmt(ig_rate)} | {_fmt(bald_rate)} | {_fmt(ref_rate)} | "
+            f"{_fmt(ref_map_rate)} | {_fmt(row['ig_over_ref_loop'], ',.1f', 'x')} | "
+            f"{_fmt(row['ig_over_ref_map'], ',.1f', 'x')} | {_fmt(ig_temp, ',.1f')} | "
+            f"{_fmt(ig_compile, '.1f')} | {m} | {_fmt(row['ig_seg_pairs_per_s'])} | "
+            f"{_fmt(row['ig_seg_gather_pairs_per_s'])} | {_fmt(row['bald_seg_pairs_per_s'])} | "
+            f"{_fmt(row['ig_seg_over_ig'], ',.1f', 'x')} | "
+            f"{_fmt(row['ig_seg_over_seg_gather'], ',.1f', 'x')} | "
+            f"{_fmt(row['ig_seg_temp_mib'], ',.1f')} | "
+            f"{_fmt(row['ig_seg_gather_temp_mib'], ',.1f')} |", flush=True)
       if args.json:
         with open(args.json, "w") as f:
           json.dump({**header, "num_params": num_params, "rows": rows}, f, indent=1)

@@ -246,6 +246,7 @@ class RewardConfig:
 
 QUERY_SCHEMES = ("infogain", "bald", "random", "ensemble")
 IG_ESTIMATORS = ("second_order", "exact")
+IG_SEGMENT_METHODS = ("gram", "gather")
 MAX_QUERY_SEGMENTS = 46340
 """Largest number of candidate segments m: pair indices i * m + j stay below 2^31."""
 
@@ -260,6 +261,13 @@ class QueryConfig:
   estimator: str = "second_order"
   """infogain: second_order (VIME's step lambda H^-1 g, KL ~ 1/2 lambda^2 g^T H^-1 g) or exact
   (a plain gradient step lambda g, then the closed-form KL)."""
+  segment_method: str = "gram"
+  """infogain with second_order: how the pairs of shared segments are scored
+  (``info_gain.info_gain_terms_from_segments``). gram: one Gram matrix of the m S scaled
+  per-segment gradients per round, then O(S^2) per pair; holds (m S)^2 more floats (12.8M at
+  m = 448, S = 8). gather: every pair reads its two [S, |theta|] gradient rows, O(S |theta|) per
+  pair. Equal up to float rounding; gram measured 2.4-4.3x faster on one CPU core at m = 46-448,
+  S = 8 (benchmarks/README.md). The exact estimator always gathers."""
   step_size: float = 1.0
   """infogain: lambda. second_order: 1 is the Newton step on the one-label ELBO whose prior is
   the current posterior, and makes the KL match BALD to first order in the posterior variance;
@@ -271,7 +279,8 @@ class QueryConfig:
   chunk_size: int = 1024
   """Pairs (and candidate segments) scored at once; infogain holds chunk_size * S * |theta|
   gradient entries per chunk, besides the m * S * |theta| per-segment gradients of all m
-  candidates. Large chunks suit a GPU; on CPU one pair at a time (1) is fastest."""
+  candidates (and, with segment_method gram, their (m S)^2 Gram matrix). Large chunks suit a
+  GPU; on CPU one pair at a time (1) is fastest for independent pairs."""
   segment_length: int = 25
   """T, steps per segment."""
   num_candidates: int = 64
@@ -298,6 +307,8 @@ class QueryConfig:
     _check(self.scheme in QUERY_SCHEMES, "scheme", self.scheme, ", ".join(QUERY_SCHEMES))
     _check(self.estimator in IG_ESTIMATORS, "estimator", self.estimator,
            ", ".join(IG_ESTIMATORS))
+    _check(self.segment_method in IG_SEGMENT_METHODS, "segment_method", self.segment_method,
+           ", ".join(IG_SEGMENT_METHODS))
     _positive(self, "step_size", "num_samples", "chunk_size", "segment_length", "top_t",
               "tie_fit_steps")
     _check(2 <= self.num_candidates <= MAX_QUERY_SEGMENTS, "num_candidates",

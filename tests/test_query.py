@@ -281,9 +281,14 @@ def test_info_gain_nonnegative_and_zero_for_identical_segments(estimator, step_s
 # Scores from shared segments: m = 5 segments of T = 4 steps, D = 3, and 6 of their 10 pairs in
 # a random order, half of them flipped (j, i); S = 4; chunks of 4, which divide neither m nor N
 # (and the same N, S and chunks as above: the gathered-pair scorers are compiled once).
-SEG_TERMS = jax.jit(info_gain_terms_segments, static_argnames=IG_STATIC)
-SEG_INFO_GAIN = jax.jit(info_gain_segments, static_argnames=IG_STATIC)
+SEG_STATIC = IG_STATIC + ("method",)
+SEG_TERMS = jax.jit(info_gain_terms_segments, static_argnames=SEG_STATIC)
+SEG_INFO_GAIN = jax.jit(info_gain_segments, static_argnames=SEG_STATIC)
 SEG_BALD = jax.jit(bald_segments, static_argnames=("num_samples", "chunk_size"))
+# (estimator, step size, method): second_order by its Gram matrix (the default) and by gathering
+# G[i] - G[j]; exact, which always gathers, with the default method.
+SEG_CASES = [("second_order", 1.0, "gram"), ("second_order", 1.0, "gather"),
+             ("exact", 0.05, "gram")]
 
 
 @functools.partial(jax.jit, static_argnums=(1, 2, 3, 4))
@@ -294,21 +299,39 @@ def _segments_and_index(key, m=5, n=6, t=4, d=3):
   return jax.random.normal(k_seg, (m, t, d)), jnp.where(flip, index[:, ::-1], index)
 
 
-@pytest.mark.parametrize("estimator,step_size", ESTIMATORS)
-def test_info_gain_from_segments_equals_info_gain_on_gathered_pairs(estimator, step_size):
+@pytest.mark.parametrize("estimator,step_size,method", SEG_CASES)
+def test_info_gain_from_segments_equals_info_gain_on_gathered_pairs(estimator, step_size, method):
   cache_sizes = []
   for seed in range(2):
     k_q, k_data, k_s = jax.random.split(jax.random.PRNGKey(20 + seed), 3)
     (segments, index), psi = _segments_and_index(k_data), jnp.float32(math.log(0.5))
     q = _posterior(k_q)
     kw = dict(num_samples=4, step_size=step_size, estimator=estimator, chunk_size=4)
-    terms = SEG_TERMS(q, segments, index, k_s, psi, **kw)
-    expected = TERMS(q, gather_pairs(segments, index), k_s, psi, **kw)
-    assert _rel_err(terms.probs, expected.probs) < 1e-5
-    assert _rel_err(terms.kls, expected.kls) < 1e-5
-    assert np.min(np.asarray(jnp.sum(terms.probs * terms.kls, -1))) > 0.0
+    # Random segments, then segments alike up to 0.3 N(0, 1): their gradients share a large
+    # common part, which an uncentred Gram matrix would cancel in K_ii + K_jj - K_ij - K_ji
+    # (1.3e-5 and 1.5e-4 relative on these two posteriors). Centred, the Gram path is as close
+    # as gathering G[i] - G[j] is (8e-6 at worst here, both paths: the rounding of differences
+    # of alike gradients).
+    for data in (segments, 2.0 + 0.3 * segments):
+      terms = SEG_TERMS(q, data, index, k_s, psi, method=method, **kw)
+      pairs = gather_pairs(data, index)
+      expected = TERMS(q, pairs, k_s, psi, **kw)
+      assert _rel_err(terms.probs, expected.probs) < 1e-5
+      assert _rel_err(terms.kls, expected.kls) < 1e-5
+      ig = jnp.sum(terms.probs * terms.kls, -1)
+      assert np.min(np.asarray(ig)) > 0.0
+      oracle = [REFERENCE(q, pairs[n], k_s, psi, num_samples=4, step_size=step_size,
+                          estimator=estimator) for n in range(index.shape[0])]
+      assert _rel_err(ig, oracle) < 1e-5
     cache_sizes.append(SEG_TERMS._cache_size())
   assert cache_sizes[1] == cache_sizes[0]  # new data, keys and posterior, no recompilation
+
+
+def test_info_gain_from_segments_rejects_an_unknown_method():
+  (segments, index), psi = _segments_and_index(jax.random.PRNGKey(0)), jnp.float32(0.0)
+  with pytest.raises(ValueError, match="^method='dense'"):
+    info_gain_segments(_posterior(jax.random.PRNGKey(1)), segments, index, jax.random.PRNGKey(2),
+                       psi, num_samples=4, step_size=1.0, method="dense")
 
 
 def test_bald_and_disagreement_from_segments_equal_them_on_gathered_pairs():
@@ -328,8 +351,8 @@ def test_bald_and_disagreement_from_segments_equal_them_on_gathered_pairs():
   assert cache_sizes[1] == cache_sizes[0]
 
 
-@pytest.mark.parametrize("estimator,step_size", ESTIMATORS)
-def test_segment_scores_are_zero_for_identical_segments(estimator, step_size):
+@pytest.mark.parametrize("estimator,step_size,method", SEG_CASES)
+def test_segment_scores_are_zero_for_identical_segments(estimator, step_size, method):
   k_q, k_data, k_s = jax.random.split(jax.random.PRNGKey(40), 3)
   (segments, _), psi = _segments_and_index(k_data), jnp.float32(0.0)
   q = _posterior(k_q)
@@ -337,10 +360,12 @@ def test_segment_scores_are_zero_for_identical_segments(estimator, step_size):
   # Pair 0 is a segment with itself, pair 1 the copies, the rest distinct segments.
   index = jnp.array([[3, 3], [1, 4], [0, 1], [2, 4], [3, 0], [1, 2]], jnp.int32)
   ig = np.asarray(SEG_INFO_GAIN(q, segments, index, k_s, psi, num_samples=4,
-                                step_size=step_size, estimator=estimator, chunk_size=4))
-  # (i, i): d = R[i] - R[i] = 0 and grad d = G[i] - G[i] = 0 exactly, so every KL is 0.
+                                step_size=step_size, estimator=estimator, chunk_size=4,
+                                method=method))
+  # (i, i): d = R[i] - R[i] = 0 and grad d = G[i] - G[i] = 0 exactly, so every KL is 0; the Gram
+  # path's M = (K_ii + K_ii) - (K_ii + K_ii) = 0 exactly as well.
   assert ig[0] == 0.0
-  # The copies: d = 0 and grad d = 0 up to float32 rounding of two equal sums.
+  # The copies: d = 0 and grad d = 0 (or M = 0) up to float32 rounding of equal computations.
   assert ig[1] < 1e-9 * ig[2:].min() and ig[2:].min() > 1e-3
   mi = np.asarray(SEG_BALD(q, segments, index, k_s, psi, num_samples=4, chunk_size=4))
   assert np.all(mi[:2] < 1e-6) and mi[2:].min() > 1e-3
@@ -551,6 +576,7 @@ def test_cut_segments_stay_inside_episodes():
 
 def test_query_config_validation():
   for kwargs, field in [({"scheme": "vime"}, "scheme"), ({"estimator": "taylor"}, "estimator"),
+                        ({"segment_method": "dense"}, "segment_method"),
                         ({"step_size": 0.0}, "step_size"), ({"num_candidates": 1},
                                                             "num_candidates"),
                         ({"num_candidates": 4, "num_pairs": 7}, "num_pairs"),

@@ -5,7 +5,9 @@
   backward pass per posterior sample shared by the three outcomes; ``info_gain_reference`` is
   the per-pair autodiff oracle. ``info_gain_segments``: the same scores of the pairs
   ``segments[index]`` (segments [m, T, D], index [N, 2]) from one backward pass per segment and
-  sample, grad d = G(sigma^i) - G(sigma^j), instead of one per pair.
+  sample, grad d = G(sigma^i) - G(sigma^j), instead of one per pair; for the second-order
+  estimator each pair's KL is then an S x S quadratic form in one Gram matrix of all m S
+  gradients (``method="gram"``).
 - ``bald``: the exact mutual information I(mu; theta) from posterior samples
   (``bald_segments``: from the segments' returns).
 - ``baselines``: uniform random and ensemble disagreement (Christiano et al. 2017;
@@ -20,8 +22,8 @@
 Every scorer takes candidate pairs [N, 2, T, D], or (``*_segments``) m segments [m, T, D] and
 the pairs' indices [N, 2], and works through them in chunks, so memory does not grow with N
 beyond the [N] scores (the segment scorers hold per-segment results, [m, S] returns and for
-information gain [m, S, |theta|] gradients, set by m). ``QuerySelector.select`` uses the
-segment scorers.
+information gain [m, S, |theta|] gradients and their [m S, m S] Gram matrix, set by m).
+``QuerySelector.select`` uses the segment scorers.
 """
 
 from infomax.query.bald import bald, bald_segments, mutual_information

@@ -51,6 +51,35 @@ same per-pair arithmetic as above (two [3, S] x [S, |theta|] products and the KL
 that is m backward passes over T steps instead of N over 2T, m / (2N) of the backward work
 (1 / (m - 1) for all pairs: 1/63 at m = 64), at the cost of holding G, m * S * |theta| entries,
 at once. The scores equal ``info_gain`` on the gathered pairs up to float rounding.
+
+For the ``second_order`` estimator that per-pair remainder reduces to S x S blocks of one Gram
+matrix (``method="gram"``, the default; ``"gather"`` is the per-pair arithmetic above). With
+w_mu,s = c_mu(d_s) / S and dG_s = G_s(sigma^i) - G_s(sigma^j),
+
+    sum_k sigma_k^2 A_mu,k^2 = sum_k sigma_k^2 (sum_s w_mu,s dG_s,k)^2
+                             = sum_{s,t} w_mu,s w_mu,t sum_k sigma_k^2 dG_s,k dG_t,k,
+
+and likewise for B_mu with dG_s,k eps_s,k, so the KL is a quadratic form in w_mu alone,
+
+    KL_mu = 1/2 lambda^2 w_mu^T M w_mu,   M_st = <h_s(sigma^i) - h_s(sigma^j),
+                                                  h_t(sigma^i) - h_t(sigma^j)>,
+
+with h_s(sigma) = (sigma * G_s(sigma), sigma * eps_s * G_s(sigma) / sqrt(2)) in R^{2 |theta|}
+(one vector carries the A and the B / 2 terms). Expanding the inner product, M = K_ii + K_jj -
+K_ij - K_ji with K_ab[s, t] = <h_s(sigma^a), h_t(sigma^b)>: one [m S, 2 |theta|] x [2 |theta|, m S]
+matmul per round gives every K, and a pair only reads four S x S blocks of it, O(S^2) work
+instead of O(S |theta|). M is invariant to subtracting from every h_s(sigma^a) its mean over the
+m segments, which is done first: the gradients of different segments share a large common part
+(the output bias's gradient is T for every segment), which K_ii + K_jj - K_ij - K_ji would
+otherwise cancel in float32. Measured in float32 against ``info_gain_terms_from_noise`` on the
+gathered pairs (200 random test posteriors, m = 5, S = 4, 6 pairs): uncentred up to 1.4e-4
+relative, centred up to 8.6e-6; for segments 2 + 0.03 N(0, 1), nearly alike, 0.13 and 2.6e-5.
+Against a float64 truth the centred Gram path is as close as the float32 gathered pairs and
+gather path are (median 8.5e-7 against 8.1e-7 and 7.9e-7; all three 4e-4 at worst on the nearly
+alike segments).
+M is formed as (K_ii + K_jj) - (K_ij + K_ji), so a segment paired with itself gives M = 0 and
+IG = 0 exactly; the quadratic form is clipped at 0 against rounding for near-identical segments.
+The ``exact`` estimator's KL is not a quadratic form in the gradient and always gathers.
 """
 
 from __future__ import annotations
@@ -61,7 +90,7 @@ import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
-from infomax.config import IG_ESTIMATORS
+from infomax.config import IG_ESTIMATORS, IG_SEGMENT_METHODS
 from infomax.query._batching import map_pairs
 from infomax.query.label_model import (index_difference, outcome_log_probs, outcome_scores,
                                        predicted_return, predictive_log_probs, return_difference,
@@ -171,6 +200,11 @@ def _kl_fn(estimator: str):
   return _KL_FNS[estimator]
 
 
+def _check_method(method: str) -> None:
+  if method not in IG_SEGMENT_METHODS:
+    raise ValueError(f"method={method!r} is invalid; allowed: {', '.join(IG_SEGMENT_METHODS)}")
+
+
 def _ravel_samples(tree) -> jax.Array:
   """Params-shaped leaves [S, ...] -> one [S, |theta|] array (``jax.tree.leaves`` order)."""
   leaves = jax.tree.leaves(tree)
@@ -222,6 +256,50 @@ def _segment_gradients(thetas: networks.Params,
   return returns, _ravel_samples(grads)
 
 
+def _second_order_gram(q_flat: bnn.MeanField, eps_flat: jax.Array,
+                      grads: jax.Array) -> jax.Array:
+  """The Gram matrix of the m segments' scaled gradients, centred over segments.
+
+  With h_s(sigma^a) = (sigma * G[a, s], sigma * eps_s * G[a, s] / sqrt(2)) in R^{2 |theta|} and
+  hbar_s its mean over the m segments,
+
+      K[a, s, b, t] = <h_s(sigma^a) - hbar_s, h_t(sigma^b) - hbar_t>,
+
+  one [m S, 2 |theta|] x [2 |theta|, m S] matmul. For a pair (i, j), M = K_ii + K_jj - K_ij - K_ji
+  (blocks K_ab = K[a, :, b, :]) is the S x S matrix of the second-order KL
+  1/2 lambda^2 w^T M w (module docstring); the centring leaves M unchanged and keeps K's entries
+  at the scale of M's.
+
+  Args:
+    q_flat: phi as flat [|theta|] vectors.
+    eps_flat: the noise, [S, |theta|].
+    grads: G [m, S, |theta|].
+
+  Returns:
+    K [m, S, m, S]; memory (m S)^2 floats, besides the [m S, 2 |theta|] h it is formed from.
+  """
+  num_segments, num_samples, num_params = grads.shape
+  sigma = jax.nn.softplus(q_flat.rho)
+  centred = grads - jnp.mean(grads, axis=0)
+  h = jnp.concatenate([centred * sigma, centred * (sigma * eps_flat * (0.5**0.5))], axis=-1)
+  h = h.reshape(num_segments * num_samples, 2 * num_params)
+  return (h @ h.T).reshape(num_segments, num_samples, num_segments, num_samples)
+
+
+def _terms_from_gram(gram: jax.Array, returns: jax.Array, ij: jax.Array, log_tie: jax.Array,
+                     step_size: float) -> tuple[jax.Array, jax.Array]:
+  """(probs [3], kls [3]) of one pair ij [2] of the second-order estimator, from the segments'
+  returns [m, S] and ``_second_order_gram`` K [m, S, m, S]: KL_mu = 1/2 lambda^2 w_mu^T M w_mu."""
+  d = index_difference(returns, ij)                                   # [S]
+  probs = jnp.exp(predictive_log_probs(d, log_tie))                   # [3]
+  weights = outcome_scores(d, log_tie).T / d.shape[0]                 # [3, S]: c_mu(d_s) / S
+  i, j = ij[0], ij[1]
+  # (K_ii + K_jj) - (K_ij + K_ji): exactly 0 for i == j.
+  m_ij = (gram[i, :, i] + gram[j, :, j]) - (gram[i, :, j] + gram[j, :, i])   # [S, S]
+  quad = jnp.einsum("os,st,ot->o", weights, m_ij, weights)
+  return probs, 0.5 * step_size**2 * jnp.maximum(quad, 0.0)
+
+
 def info_gain_terms_from_noise(q: bnn.MeanField, eps: networks.Params, pairs: jax.Array,
                                log_tie: jax.Array, *, step_size: float,
                                estimator: str = "second_order",
@@ -253,22 +331,33 @@ def info_gain_terms_from_noise(q: bnn.MeanField, eps: networks.Params, pairs: ja
 
 def info_gain_terms_from_segments(q: bnn.MeanField, eps: networks.Params, segments: jax.Array,
                                   index: jax.Array, log_tie: jax.Array, *, step_size: float,
-                                  estimator: str = "second_order",
-                                  chunk_size: int = 1024) -> InfoGainTerms:
+                                  estimator: str = "second_order", chunk_size: int = 1024,
+                                  method: str = "gram") -> InfoGainTerms:
   """``info_gain_terms_from_noise`` of the pairs ``segments[index]``, one backward pass per
   segment and sample instead of one per pair and sample.
 
   d is linear in the two returns, so grad_theta d(theta_s) = G_s(sigma^i) - G_s(sigma^j) with
   G_s(sigma) = grad_theta R(sigma; theta_s). The returns R [m, S] and gradients G [m, S, |theta|]
   of the m segments are computed first (``chunk_size`` segments at a time), then every pair
-  (i, j) takes d_s = R[i, s] - R[j, s] and grad d = G[i] - G[j] and goes on as on gathered
-  pairs. The result equals ``info_gain_terms_from_noise(q, eps, segments[index], ...)`` up to
-  float rounding (a pair (i, i) of a segment with itself gives d = 0 and grad d = 0 exactly),
-  with m backward passes per sample over one segment each instead of N over two.
+  (i, j) takes d_s = R[i, s] - R[j, s] and, by ``method``:
+
+  * ``gram`` (second_order only; the default): the KLs 1/2 lambda^2 w_mu^T M w_mu from the S x S
+    blocks of one Gram matrix K [m, S, m, S] of the centred, scaled gradients
+    (``_second_order_gram``; the algebra is in the module docstring), O(S^2) per pair after one
+    (m S) x 2 |theta| x (m S) matmul.
+  * ``gather``: grad d = G[i] - G[j], then the per-pair arithmetic of gathered pairs, O(S |theta|)
+    per pair. The ``exact`` estimator always takes this path.
+
+  The result equals ``info_gain_terms_from_noise(q, eps, segments[index], ...)`` up to float
+  rounding (a pair (i, i) of a segment with itself gives IG = 0 exactly on both paths), with m
+  backward passes per sample over one segment each instead of N over two.
 
   Memory: G holds m * S * |theta| entries at once, bounded by the static m (e.g. 64 * 8 * 4545 =
-  2.3M floats, 9.3 MB in float32); each chunk of pairs adds chunk_size * S * |theta| more for
-  the gathered G[i] - G[j] (and each chunk of segments as much for its backward passes).
+  2.3M floats, 9.3 MB in float32). ``gather``: each chunk of pairs adds chunk_size * S * |theta|
+  more for the gathered G[i] - G[j]. ``gram``: the scaled gradients h, 2 m S |theta| entries, and
+  K, (m S)^2 (m = 64, S = 8: 4.7M and 0.26M; m = 448: 32.6M and 12.8M, 130 MB and 51 MB), then
+  4 S^2 per pair of a chunk. Each chunk of segments adds as much as a chunk of gathered pairs for
+  its backward passes.
 
   Args:
     q: the reward posterior ``MeanField``.
@@ -279,17 +368,24 @@ def info_gain_terms_from_segments(q: bnn.MeanField, eps: networks.Params, segmen
     step_size: lambda > 0 (a float or a traced scalar).
     estimator: ``second_order`` or ``exact``, static.
     chunk_size: segments, then pairs, per chunk, static.
+    method: ``gram`` or ``gather``, static; used by ``second_order`` (``exact`` gathers).
 
   Returns:
     ``InfoGainTerms`` with probs [N, 3] and kls [N, 3].
 
   Raises:
-    ValueError: for an unknown estimator.
+    ValueError: for an unknown estimator or method.
   """
-  _kl_fn(estimator)  # Fail on an unknown estimator before tracing.
+  _kl_fn(estimator)  # Fail on an unknown estimator or method before tracing.
+  _check_method(method)
   thetas, q_flat, eps_flat = _flat_posterior(q, eps)
   returns, grads = map_pairs(lambda segment: _segment_gradients(thetas, segment), segments,
                              chunk_size)                              # [m, S], [m, S, |theta|]
+  if estimator == "second_order" and method == "gram":
+    gram = _second_order_gram(q_flat, eps_flat, grads)                 # [m, S, m, S]
+    probs, kls = map_pairs(lambda ij: _terms_from_gram(gram, returns, ij, log_tie, step_size),
+                           index, chunk_size)
+    return InfoGainTerms(probs=probs, kls=kls)
 
   def pair_terms(ij):
     return _terms_from_gradients(q_flat, eps_flat, index_difference(returns, ij),
@@ -344,7 +440,7 @@ def info_gain(q: bnn.MeanField, pairs: jax.Array, key: PRNGKey, log_tie: jax.Arr
 def info_gain_terms_segments(q: bnn.MeanField, segments: jax.Array, index: jax.Array,
                              key: PRNGKey, log_tie: jax.Array, *, num_samples: int,
                              step_size: float, estimator: str = "second_order",
-                             chunk_size: int = 1024) -> InfoGainTerms:
+                             chunk_size: int = 1024, method: str = "gram") -> InfoGainTerms:
   """``info_gain_terms`` of the pairs ``segments[index]``, from per-segment gradients.
 
   The same posterior samples as ``info_gain_terms`` with the same key; see
@@ -360,30 +456,33 @@ def info_gain_terms_segments(q: bnn.MeanField, segments: jax.Array, index: jax.A
     step_size: lambda > 0 (a float or a traced scalar).
     estimator: ``second_order`` or ``exact``, static.
     chunk_size: segments, then pairs, per chunk, static.
+    method: ``gram`` or ``gather``, static; used by ``second_order`` (``exact`` gathers).
 
   Returns:
     ``InfoGainTerms`` with probs [N, 3] and kls [N, 3].
 
   Raises:
-    ValueError: for an unknown estimator.
+    ValueError: for an unknown estimator or method.
   """
   return info_gain_terms_from_segments(q, posterior_noise(q, key, num_samples), segments, index,
                                        log_tie, step_size=step_size, estimator=estimator,
-                                       chunk_size=chunk_size)
+                                       chunk_size=chunk_size, method=method)
 
 
 def info_gain_segments(q: bnn.MeanField, segments: jax.Array, index: jax.Array, key: PRNGKey,
                        log_tie: jax.Array, *, num_samples: int, step_size: float,
-                       estimator: str = "second_order", chunk_size: int = 1024) -> jax.Array:
+                       estimator: str = "second_order", chunk_size: int = 1024,
+                       method: str = "gram") -> jax.Array:
   """``info_gain`` of the pairs ``segments[index]`` (segments [m, T, D], index [N, 2]), nats, [N].
 
   Equal to ``info_gain(q, segments[index], ...)`` up to float rounding, with one backward pass
   per segment and sample instead of one per pair and sample; see
-  ``info_gain_terms_from_segments``.
+  ``info_gain_terms_from_segments`` (and there for ``method``, the second-order estimator's
+  ``gram`` or ``gather``).
   """
   terms = info_gain_terms_segments(q, segments, index, key, log_tie, num_samples=num_samples,
                                    step_size=step_size, estimator=estimator,
-                                   chunk_size=chunk_size)
+                                   chunk_size=chunk_size, method=method)
   return jnp.sum(terms.probs * terms.kls, axis=-1)
 
 

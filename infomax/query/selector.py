@@ -135,7 +135,8 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
     if cfg.scheme == "infogain":
       return info_gain_segments(params, segments, index, key, label_model.log_tie,
                                 num_samples=cfg.num_samples, step_size=cfg.step_size,
-                                estimator=cfg.estimator, chunk_size=cfg.chunk_size)
+                                estimator=cfg.estimator, chunk_size=cfg.chunk_size,
+                                method=cfg.segment_method)
     if cfg.scheme == "bald":
       return bald_segments(params, segments, index, key, label_model.log_tie,
                            num_samples=cfg.num_samples, chunk_size=cfg.chunk_size)
