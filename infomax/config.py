@@ -36,6 +36,10 @@ class NetworkConfig:
   """Action distribution: tanh_normal (squashed Gaussian) or normal (Gaussian, learned std)."""
   normalize_observations: bool = True
   """Normalise observations with running mean/std (Brax's running_statistics)."""
+  min_std: float = 1e-3
+  """tanh_normal only: the pre-tanh Gaussian's std is softplus(raw) + min_std (Brax's default,
+  1e-3). A larger floor keeps the policy's log-probabilities from becoming so sharp that one PPO
+  update moves the policy far (seen on reacher: entropy falling to -5.7, then approx KL 1e4)."""
 
   def __post_init__(self):
     object.__setattr__(self, "policy_hidden", tuple(int(h) for h in self.policy_hidden))
@@ -47,6 +51,9 @@ class NetworkConfig:
     _check(self.activation in ACTIVATIONS, "activation", self.activation, ", ".join(ACTIVATIONS))
     _check(self.distribution in DISTRIBUTIONS, "distribution", self.distribution,
            ", ".join(DISTRIBUTIONS))
+    _check(self.min_std > 0, "min_std", self.min_std, "a positive float")
+    _check(self.distribution == "tanh_normal" or self.min_std == 1e-3, "min_std", self.min_std,
+           "1e-3 (Brax's) unless distribution is tanh_normal")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -189,3 +189,21 @@ def test_initial_state_is_not_weak_typed(distribution):
   weak = [jax.tree_util.keystr(p) for p, x in jax.tree_util.tree_leaves_with_path(
       (state.params, state.opt_state)) if x.weak_type]
   assert not weak, weak
+
+
+def test_min_std_floors_the_tanh_normal_scale():
+  from infomax.policy.networks import make_networks
+
+  # softplus(-30) is ~1e-13: the scale is the floor itself, Brax's 1e-3 by default.
+  raw = jnp.array([0.0, 0.5, -30.0, -30.0])
+  for min_std in (1e-3, 0.05):
+    nets = make_networks(3, 2, NetworkConfig(min_std=min_std))
+    scale = nets.parametric_action_distribution.create_dist(raw).scale
+    np.testing.assert_allclose(scale, [min_std, min_std], rtol=1e-6)
+  wide = make_networks(3, 2, NetworkConfig(min_std=0.05)).parametric_action_distribution
+  np.testing.assert_allclose(wide.create_dist(jnp.array([0.0, 0.0, 0.0, 0.0])).scale,
+                             [np.log(2.0) + 0.05] * 2, rtol=1e-6)
+  with pytest.raises(ValueError, match="min_std"):
+    NetworkConfig(min_std=0.0)
+  with pytest.raises(ValueError, match="min_std"):
+    NetworkConfig(min_std=0.05, distribution="normal")

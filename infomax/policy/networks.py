@@ -11,6 +11,7 @@ from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+from brax.training import distribution as brax_distribution
 from brax.training import types as brax_types
 from brax.training.acme import running_statistics, specs
 from brax.training.agents.ppo import networks as ppo_networks
@@ -77,7 +78,7 @@ def make_networks(observation_size: int, action_size: int, cfg: NetworkConfig) -
   """Brax PPO networks for the given sizes and ``NetworkConfig``."""
   preprocess = (running_statistics.normalize if cfg.normalize_observations
                 else brax_types.identity_observation_preprocessor)
-  return ppo_networks.make_ppo_networks(
+  nets = ppo_networks.make_ppo_networks(
       observation_size,
       action_size,
       preprocess_observations_fn=preprocess,
@@ -86,6 +87,12 @@ def make_networks(observation_size: int, action_size: int, cfg: NetworkConfig) -
       activation=_ACTIVATIONS[cfg.activation],
       distribution_type=cfg.distribution,
   )
+  if cfg.distribution == "tanh_normal" and cfg.min_std != 1e-3:
+    # Brax's make_ppo_networks does not take min_std; the distribution has no parameters of its
+    # own, so swapping it keeps the networks and their parameter shapes.
+    nets = nets.replace(parametric_action_distribution=brax_distribution.NormalTanhDistribution(
+        event_size=action_size, min_std=cfg.min_std))
+  return nets
 
 
 def init_params(networks: PolicyNetworks, observation_size: int, key: PRNGKey):
