@@ -84,8 +84,13 @@ _PRESETS = {
     "reacher": Preset(
         env_overrides={"episode_length": 1000, "action_repeat": 4},
         rl=RLConfig(num_envs=256, unroll_length=50, num_iterations=100),
+        # min_std 0.05 instead of Brax's 1e-3: with 1e-3 the policy's entropy fell steadily, then
+        # one update's approx KL reached 1e2-1e4 and the return collapsed (true reward, 256 envs,
+        # 100 cycles: training return -19.6 at cycle 40, -108 at 100, greedy eval -109.3); with
+        # 0.05 the same run ended at a greedy eval of -10.3 (2026-12-12, CPU; benchmarks/README.md).
         ppo=PPOConfig(learning_rate=3e-4, entropy_cost=1e-3, discounting=0.95,
-                      reward_scaling=5.0, num_minibatches=32, num_updates_per_batch=8),
+                      reward_scaling=5.0, num_minibatches=32, num_updates_per_batch=8,
+                      network=NetworkConfig(min_std=0.05)),
         trpo=TRPOConfig(max_kl=0.01, discounting=0.95, reward_scaling=5.0),
         loop=LoopConfig(num_cycles=100, label_budget=400, label_every=5),
         query=QueryConfig(segment_length=25, num_candidates=64, chunk_size=_CHUNK),
