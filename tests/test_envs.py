@@ -70,10 +70,12 @@ def test_registry_errors_name_valid_choices():
   assert set(ENV_NAMES) == {"point_nav", "reacher", "hopper", "pendulum"}
 
 
-# Hopper's MJX step compiles longest (76 s on one core): slow, run by .ci/run after the default set.
-@pytest.mark.parametrize("name,brax_name", [("reacher", "reacher"),
-                                            pytest.param("hopper", "hopper", marks=pytest.mark.slow),
-                                            ("pendulum", "inverted_pendulum")])
+# Hopper's and reacher's MJX steps compile longest (76 s and 66 s on one core): slow, run by
+# .ci/run after the default set; the default run checks the interface on pendulum.
+@pytest.mark.parametrize("name,brax_name", [
+    pytest.param("reacher", "reacher", marks=pytest.mark.slow),
+    pytest.param("hopper", "hopper", marks=pytest.mark.slow),
+    ("pendulum", "inverted_pendulum")])
 def test_mjx_envs_step_under_jit_vmap(name, brax_name):
   env = make_env(name, episode_length=4)
   keys = _keys(3, seed=1)

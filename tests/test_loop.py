@@ -80,6 +80,7 @@ def _cli(out, *extra):
   return cmd
 
 
+@pytest.mark.slow  # 86 s on one core; .ci/run runs the slow set after the default one.
 def test_cli_kill9_and_resume_is_bit_identical(tmp_path):
   a, b = tmp_path / "a", tmp_path / "b"
   subprocess.run(_cli(a), check=True, capture_output=True, timeout=600)
