@@ -22,6 +22,10 @@ def _positive(cfg, *fields: str) -> None:
     _check(v > 0, f, v, "a number > 0")
 
 
+BRAX_MIN_STD = 1e-3
+"""Brax's floor of the tanh-Gaussian policy's std (``NormalTanhDistribution``'s min_std)."""
+
+
 @dataclasses.dataclass(frozen=True)
 class NetworkConfig:
   """Policy and value networks (Brax's ``make_ppo_networks``)."""
@@ -36,7 +40,7 @@ class NetworkConfig:
   """Action distribution: tanh_normal (squashed Gaussian) or normal (Gaussian, learned std)."""
   normalize_observations: bool = True
   """Normalise observations with running mean/std (Brax's running_statistics)."""
-  min_std: float = 1e-3
+  min_std: float = BRAX_MIN_STD
   """tanh_normal only: the pre-tanh Gaussian's std is softplus(raw) + min_std (Brax's default,
   1e-3). A larger floor keeps the policy's log-probabilities from becoming so sharp that one PPO
   update moves the policy far (seen on reacher: entropy falling to -5.7, then approx KL 1e4)."""
@@ -52,8 +56,8 @@ class NetworkConfig:
     _check(self.distribution in DISTRIBUTIONS, "distribution", self.distribution,
            ", ".join(DISTRIBUTIONS))
     _check(self.min_std > 0, "min_std", self.min_std, "a positive float")
-    _check(self.distribution == "tanh_normal" or self.min_std == 1e-3, "min_std", self.min_std,
-           "1e-3 (Brax's) unless distribution is tanh_normal")
+    _check(self.distribution == "tanh_normal" or self.min_std == BRAX_MIN_STD, "min_std",
+           self.min_std, f"{BRAX_MIN_STD} (Brax's) unless distribution is tanh_normal")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -48,6 +48,14 @@ class Preset:
   def algo_config(self, algo: str) -> PPOConfig | TRPOConfig:
     return self.ppo if algo == "ppo" else self.trpo
 
+  def default_sizes(self, accelerator: bool) -> tuple[int, int]:
+    """(num_envs, num_cycles): the accelerator sizes where given and ``accelerator``, else the
+    CPU sizes of ``rl`` and ``loop``."""
+    if not accelerator:
+      return self.rl.num_envs, self.loop.num_cycles
+    return (self.accelerator_num_envs or self.rl.num_envs,
+            self.accelerator_cycles or self.loop.num_cycles)
+
 
 # point_nav: positions are bounded, so no observation normaliser (a running normaliser fitted on
 # early, near-centre data makes the goal region look far out of distribution); a plain Gaussian

@@ -169,16 +169,12 @@ class _Setup:
     self.env = make_env(args.env, **env_overrides)
     import jax
 
-    # On a GPU or TPU the preset's accelerator sizes replace its CPU sizes, unless given.
-    accel = jax.default_backend() != "cpu"
-    default_envs = pre.rl.num_envs
-    default_cycles = pre.loop.num_cycles
-    if accel and pre.accelerator_num_envs and not args.num_envs:
-      default_envs = pre.accelerator_num_envs
-    if accel and pre.accelerator_cycles and not args.num_envs:
-      default_cycles = pre.accelerator_cycles
-    self.sizes = "accelerator" if (default_envs, default_cycles) != (
-        pre.rl.num_envs, pre.loop.num_cycles) else "cpu"
+    # On a GPU or TPU the preset's accelerator sizes replace its CPU sizes, unless --num-envs is
+    # given (then the CPU cycle count goes with it).
+    accel = jax.default_backend() != "cpu" and not args.num_envs
+    default_envs, default_cycles = pre.default_sizes(accel)
+    self.sizes = "accelerator" if (default_envs, default_cycles) != pre.default_sizes(False) \
+        else "cpu"
     rl = dataclasses.replace(pre.rl, algo=args.algo, num_envs=args.num_envs or default_envs,
                              unroll_length=args.unroll_length or pre.rl.unroll_length)
     steps_per_cycle = rl.env_steps_per_iteration * self.env.action_repeat

@@ -87,12 +87,12 @@ def make_networks(observation_size: int, action_size: int, cfg: NetworkConfig) -
       activation=_ACTIVATIONS[cfg.activation],
       distribution_type=cfg.distribution,
   )
-  if cfg.distribution == "tanh_normal" and cfg.min_std != 1e-3:
-    # Brax's make_ppo_networks does not take min_std; the distribution has no parameters of its
-    # own, so swapping it keeps the networks and their parameter shapes.
-    nets = nets.replace(parametric_action_distribution=brax_distribution.NormalTanhDistribution(
-        event_size=action_size, min_std=cfg.min_std))
-  return nets
+  if cfg.distribution == "normal":
+    return nets
+  # Brax's make_ppo_networks does not take min_std; the distribution has no parameters of its own,
+  # so swapping it keeps the networks and their parameter shapes.
+  return nets.replace(parametric_action_distribution=brax_distribution.NormalTanhDistribution(
+      event_size=action_size, min_std=cfg.min_std))
 
 
 def init_params(networks: PolicyNetworks, observation_size: int, key: PRNGKey):

@@ -219,6 +219,13 @@ def _flat_posterior(q: bnn.MeanField,
   return perturb(q, eps), q_flat, _ravel_samples(eps)
 
 
+def _outcome_weights(d: jax.Array, log_tie: jax.Array) -> tuple[jax.Array, jax.Array]:
+  """From a pair's return differences d(theta_s) [S]: the label model's p_psi(mu) [3] and the
+  step's per-sample weights w_mu,s = c_mu(d_s) / S [3, S]."""
+  probs = jnp.exp(predictive_log_probs(d, log_tie))
+  return probs, outcome_scores(d, log_tie).T / d.shape[0]
+
+
 def _terms_from_gradients(q_flat: bnn.MeanField, eps_flat: jax.Array, d: jax.Array,
                           grad_d: jax.Array, log_tie: jax.Array, step_size: float,
                           estimator: str) -> tuple[jax.Array, jax.Array]:
@@ -228,9 +235,7 @@ def _terms_from_gradients(q_flat: bnn.MeanField, eps_flat: jax.Array, d: jax.Arr
   arithmetic as on the params pytree, in far fewer operations to compile. With
   w_mu,s = c_mu(d_s) / S, A = w grad_d and B = w (grad_d * eps), both [3, |theta|].
   """
-  num_samples = eps_flat.shape[0]
-  probs = jnp.exp(predictive_log_probs(d, log_tie))                   # [3]
-  weights = outcome_scores(d, log_tie).T / num_samples                # [3, S]: c_mu(d_s) / S
+  probs, weights = _outcome_weights(d, log_tie)                       # [3], [3, S]
   g_mu = weights @ grad_d                                             # [3, |theta|]
   g_rho = (weights @ (grad_d * eps_flat)) * jax.nn.sigmoid(q_flat.rho)
   kl_fn = _kl_fn(estimator)
@@ -290,9 +295,7 @@ def _terms_from_gram(gram: jax.Array, returns: jax.Array, ij: jax.Array, log_tie
                      step_size: float) -> tuple[jax.Array, jax.Array]:
   """(probs [3], kls [3]) of one pair ij [2] of the second-order estimator, from the segments'
   returns [m, S] and ``_second_order_gram`` K [m, S, m, S]: KL_mu = 1/2 lambda^2 w_mu^T M w_mu."""
-  d = index_difference(returns, ij)                                   # [S]
-  probs = jnp.exp(predictive_log_probs(d, log_tie))                   # [3]
-  weights = outcome_scores(d, log_tie).T / d.shape[0]                 # [3, S]: c_mu(d_s) / S
+  probs, weights = _outcome_weights(index_difference(returns, ij), log_tie)   # [3], [3, S]
   i, j = ij[0], ij[1]
   # (K_ii + K_jj) - (K_ij + K_ji): exactly 0 for i == j.
   m_ij = (gram[i, :, i] + gram[j, :, j]) - (gram[i, :, j] + gram[j, :, i])   # [S, S]
