@@ -1,19 +1,29 @@
 """Shared test set-up."""
 
 import os
+import subprocess
+import sys
 
-import ctypes.util
-
-# MuJoCo picks its OpenGL backend when first imported: headless, the clip tests render with EGL,
-# else OSMesa, unless MUJOCO_GL says otherwise (.ci/run sets osmesa). MUJOCO_GL=egl without a
-# libEGL makes ``import mujoco`` itself fail (PyOpenGL raises AttributeError, seen on the GPU
-# image), so a backend is only chosen when its library exists; with neither, the one MuJoCo
-# offscreen-rendering test fails with MuJoCo's own error and everything else runs.
-if not os.environ.get("MUJOCO_GL") and not os.environ.get("DISPLAY"):
-  for _backend, _lib in (("egl", "EGL"), ("osmesa", "OSMesa")):
-    if ctypes.util.find_library(_lib):
-      os.environ["MUJOCO_GL"] = _backend
+# MuJoCo picks its OpenGL backend when first imported, from MUJOCO_GL. An explicit MUJOCO_GL is
+# kept (.ci/run sets osmesa, so there the offscreen-rendering test must pass). Otherwise, headless,
+# the backend is probed in a subprocess: EGL, then OSMesa. A library on disk is not enough: on the
+# GPU image a libEGL is found but PyOpenGL cannot load it, and MUJOCO_GL=egl then makes ``import
+# mujoco`` itself fail (AttributeError), in this process and in every subprocess a test starts.
+# With no working backend MUJOCO_GL=disable (MuJoCo imports without OpenGL) and the one
+# offscreen-rendering test is skipped, saying so.
+_PROBE = "import mujoco; c = mujoco.GLContext(8, 8); c.make_current(); c.free()"
+OFFSCREEN_GL = os.environ.get("MUJOCO_GL") or None
+if OFFSCREEN_GL is None and not os.environ.get("DISPLAY"):
+  for _backend in ("egl", "osmesa"):
+    try:
+      _ok = subprocess.run([sys.executable, "-c", _PROBE], env={**os.environ, "MUJOCO_GL": _backend},
+                           capture_output=True, timeout=120).returncode == 0
+    except subprocess.TimeoutExpired:
+      _ok = False
+    if _ok:
+      OFFSCREEN_GL = _backend
       break
+  os.environ["MUJOCO_GL"] = OFFSCREEN_GL or "disable"
 
 # Known-answer and fast-vs-reference comparisons assume float32 matmuls. On a GPU, XLA's default
 # precision may use TF32 (10-bit mantissa), which is outside their 1e-5 tolerances: on an H100

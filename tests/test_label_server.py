@@ -194,6 +194,9 @@ def test_point_nav_clip_has_one_frame_per_step():
   assert tuple(point_nav_frames(path, 6.0, (-1.5, 1.5))[-1][round(y), round(x)]) == (30, 80, 200)
 
 
+@pytest.mark.skipif(os.environ.get("MUJOCO_GL") == "disable",
+                    reason="no offscreen OpenGL backend works here (conftest probed EGL and OSMesa; "
+                           "Debian: libegl1 libegl-mesa0 or libosmesa6)")
 def test_mujoco_clip_renders_offscreen():
   # Brax's pendulum model itself: building the MJX env would cost a minute on a slow CPU, and the
   # renderer reads only its name and ``unwrapped.sys.mj_model``.
