@@ -7,6 +7,7 @@ the value and what is allowed. Configs are never mutated; use ``dataclasses.repl
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 ACTIVATIONS = ("relu", "swish", "tanh", "elu")
 DISTRIBUTIONS = ("tanh_normal", "normal")
 
@@ -341,3 +342,59 @@ class QueryConfig:
     if self.num_pairs is None:
       return self.num_candidates * (self.num_candidates - 1) // 2
     return self.num_pairs
+
+
+def _parse_value(text: str, current: Any, where: str) -> Any:
+  """``text`` read as the type of ``current`` (the field's present value)."""
+  import ast
+
+  if isinstance(current, bool):
+    low = text.strip().lower()
+    if low in ("true", "1", "yes", "on"):
+      return True
+    if low in ("false", "0", "no", "off"):
+      return False
+    raise ValueError(f"{where}: {text!r} is not a bool (expected true or false)")
+  if isinstance(current, (int, float)) and not isinstance(current, bool):
+    kind = type(current)
+    try:
+      value = float(text) if kind is float else int(text)
+    except ValueError:
+      raise ValueError(f"{where}: {text!r} is not {'a float' if kind is float else 'an int'}") \
+          from None
+    return value
+  if isinstance(current, str):
+    return text
+  try:  # Tuples, None and optional numbers: a Python literal.
+    value = ast.literal_eval(text)
+  except (ValueError, SyntaxError):
+    raise ValueError(f"{where}: {text!r} is not a Python literal (e.g. 0.1, None, (64, 64))") \
+        from None
+  if isinstance(current, tuple) and isinstance(value, list):
+    value = tuple(value)
+  return value
+
+
+def override(cfg, path: str, text: str):
+  """``cfg`` (a frozen config dataclass) with the field at dotted ``path`` set from ``text``.
+
+  ``path`` may go through nested configs (``"network.min_std"`` on a ``PPOConfig``). The text is
+  read as the type of the field's current value (bool, int, float, str; otherwise a Python
+  literal), and the new config validates itself as usual.
+
+  Raises:
+    ValueError: for an unknown field (the message lists the valid ones), a value of the wrong
+      type, or a value the config rejects.
+  """
+  head, _, rest = path.partition(".")
+  names = [f.name for f in dataclasses.fields(cfg)]
+  if head not in names:
+    raise ValueError(f"{type(cfg).__name__} has no field {head!r}; valid: {', '.join(names)}")
+  current = getattr(cfg, head)
+  if rest:
+    if not dataclasses.is_dataclass(current):
+      raise ValueError(f"{type(cfg).__name__}.{head} is not a config with fields (got {rest!r})")
+    value = override(current, rest, text)
+  else:
+    value = _parse_value(text, current, f"{type(cfg).__name__}.{head}")
+  return dataclasses.replace(cfg, **{head: value})

@@ -43,10 +43,12 @@ if not os.environ.get("MUJOCO_GL") and not os.environ.get("DISPLAY"):
 from infomax.config import QUERY_SCHEMES  # noqa: E402
 from infomax.envs.registry import BACKENDS, ENV_NAMES  # noqa: E402
 from infomax.labelers.synthetic import TEACHERS  # noqa: E402
+_SET_SECTIONS = ("env", "rl", "algo", "loop", "reward", "query", "teacher")
+
 _SAVED_ARGS = ("env", "algo", "true_reward", "query", "teacher", "labels", "label_every",
                "schedule", "policy_reward", "segment_length", "candidates", "cycles", "steps", "num_envs", "unroll_length",
                "episode_length", "backend", "seed", "seeds", "chunk", "eval_envs",
-               "checkpoint_every")
+               "checkpoint_every", "set")
 
 
 class _OneLineParser(argparse.ArgumentParser):
@@ -96,6 +98,11 @@ def build_parser() -> argparse.ArgumentParser:
   a("--candidates", type=_positive_int, default=None,
     help="segments cut from each labelling round's rollout; all their pairs are scored "
          "(default: the env preset's)")
+  a("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+    help="override any preset setting, repeatable: SECTION is one of "
+         f"{', '.join(_SET_SECTIONS)}; FIELD a field of that config (dotted for nested ones, "
+         "e.g. algo.network.min_std=0.1, reward.kl_weight=0.1, env.episode_length=200); "
+         "applied after the other options; config.json records the result")
   a("--cycles", type=_positive_int, default=None,
     help="cycles (rollout + policy update) to run (default: the env preset's)")
   a("--steps", type=_positive_int, default=None,
@@ -150,6 +157,51 @@ def _fail(message: str) -> int:
   return 2
 
 
+def _parse_sets(items, true_reward: bool) -> dict[str, list[tuple[str, str]]]:
+  """``--set SECTION.FIELD=VALUE`` items grouped by section.
+
+  Raises:
+    ValueError: for an item without ``=`` or a section, an unknown section, or a preference-loop
+      section with ``--true-reward``.
+  """
+  out = {name: [] for name in _SET_SECTIONS}
+  for item in items:
+    path, eq, text = item.partition("=")
+    section, dot, field = path.strip().partition(".")
+    if not eq or not dot or not field:
+      raise ValueError(f"--set {item!r}: expected SECTION.FIELD=VALUE, e.g. reward.kl_weight=0.1")
+    if section not in out:
+      raise ValueError(f"--set {item!r}: unknown section {section!r}; valid: "
+                       f"{', '.join(_SET_SECTIONS)}")
+    if true_reward and section in ("loop", "reward", "query", "teacher"):
+      raise ValueError(f"--set {item!r}: section {section!r} configures the preference loop, "
+                       f"which --true-reward does not run; valid there: env, rl, algo")
+    out[section].append((field, text))
+  return out
+
+
+def _apply(cfg, items, section: str):
+  """``cfg`` with each ``(field, text)`` of ``--set`` applied (``config.override``)."""
+  from infomax.config import override
+
+  for field, text in items:
+    try:
+      cfg = override(cfg, field, text)
+    except ValueError as e:
+      raise ValueError(f"--set {section}.{field}={text}: {e}") from None
+  return cfg
+
+
+def _literal(text: str):
+  """An env override's value: a Python literal where it reads as one, else the string."""
+  import ast
+
+  try:
+    return ast.literal_eval(text)
+  except (ValueError, SyntaxError):
+    return text
+
+
 class _Setup:
   """Everything built from the arguments: env, configs and the program (Cycle or Trainer)."""
 
@@ -161,11 +213,14 @@ class _Setup:
     from infomax.rl import make_optimizer, make_trainer
 
     pre = preset(args.env)
+    sets = _parse_sets(getattr(args, "set", None) or [], args.true_reward)
     env_overrides = dict(pre.env_overrides)
     if args.episode_length:
       env_overrides["episode_length"] = args.episode_length
     if args.env != "point_nav":
       env_overrides["backend"] = args.backend
+    for field, text in sets["env"]:
+      env_overrides[field] = _literal(text)
     self.env = make_env(args.env, **env_overrides)
     import jax
 
@@ -177,12 +232,15 @@ class _Setup:
         else "cpu"
     rl = dataclasses.replace(pre.rl, algo=args.algo, num_envs=args.num_envs or default_envs,
                              unroll_length=args.unroll_length or pre.rl.unroll_length)
-    steps_per_cycle = rl.env_steps_per_iteration * self.env.action_repeat
     cycles = args.cycles or default_cycles
+    rl = _apply(dataclasses.replace(rl, num_iterations=cycles), sets["rl"], "rl")
+    steps_per_cycle = rl.env_steps_per_iteration * self.env.action_repeat
     if args.steps:
       cycles = -(-args.steps // steps_per_cycle)
-    self.rl = dataclasses.replace(rl, num_iterations=cycles)
-    self.algo_cfg = pre.algo_config(args.algo)
+      rl = dataclasses.replace(rl, num_iterations=cycles)
+    cycles = rl.num_iterations
+    self.rl = rl
+    self.algo_cfg = _apply(pre.algo_config(args.algo), sets["algo"], "algo")
     self.steps_per_cycle = steps_per_cycle
     self.env_overrides = env_overrides
     self.loop = self.reward = self.query = self.teacher = None
@@ -190,20 +248,22 @@ class _Setup:
       self.program = make_trainer(self.env, self.rl, self.algo_cfg)
       self.optimizer = self.program.optimizer
       return
-    self.loop = dataclasses.replace(
+    self.loop = _apply(dataclasses.replace(
         pre.loop, num_cycles=cycles, label_budget=args.labels or pre.loop.label_budget,
         label_every=args.label_every or pre.loop.label_every,
-        schedule=args.schedule or pre.loop.schedule)
+        schedule=args.schedule or pre.loop.schedule), sets["loop"], "loop")
     model = "ensemble" if args.query == "ensemble" else pre.reward.model
-    self.reward = dataclasses.replace(pre.reward, model=model,
-                                      policy_reward=args.policy_reward or pre.reward.policy_reward)
+    self.reward = _apply(dataclasses.replace(
+        pre.reward, model=model, policy_reward=args.policy_reward or pre.reward.policy_reward),
+        sets["reward"], "reward")
     top_t = int(labels_per_round(self.loop).max())
-    self.query = dataclasses.replace(
+    self.query = _apply(dataclasses.replace(
         pre.query, scheme=args.query, top_t=top_t,
         segment_length=args.segment_length or pre.query.segment_length,
-        num_candidates=args.candidates or pre.query.num_candidates)
+        num_candidates=args.candidates or pre.query.num_candidates), sets["query"], "query")
     # A human answers on the host (Cycle.ask / answer); the compiled synthetic teacher is unused.
-    self.teacher = None if args.teacher == "human" else teacher_preset(args.teacher)
+    self.teacher = None if args.teacher == "human" else _apply(teacher_preset(args.teacher),
+                                                                sets["teacher"], "teacher")
     self.optimizer = make_optimizer(self.env, self.rl, self.algo_cfg)
     self.program = make_cycle(self.env, self.rl, self.optimizer, self.loop, self.reward,
                               self.query, self.teacher or TeacherConfig())

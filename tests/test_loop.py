@@ -152,3 +152,42 @@ def test_cli_nan_stops_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch,
   assert checkpoint.latest_step(str(ckpt)) == 4
   rows = [json.loads(l) for l in open(out / "metrics.jsonl")]
   assert [r["cycle"] for r in rows] == [1, 2, 3, 4]
+
+
+def test_config_override_reads_the_field_type_and_validates():
+  from infomax.config import PPOConfig, QueryConfig, RewardConfig, override
+
+  r = override(RewardConfig(), "kl_weight", "0.25")
+  assert r.kl_weight == 0.25 and isinstance(r.kl_weight, float)
+  assert override(RewardConfig(), "use_action", "false").use_action is False
+  assert override(RewardConfig(), "hidden", "(32, 16)").hidden == (32, 16)
+  assert override(QueryConfig(), "num_pairs", "100").num_pairs == 100
+  p = override(PPOConfig(), "network.min_std", "0.05")
+  assert p.network.min_std == 0.05 and p.learning_rate == PPOConfig().learning_rate
+  with pytest.raises(ValueError, match="no field 'klw'; valid: .*kl_weight"):
+    override(RewardConfig(), "klw", "1")
+  with pytest.raises(ValueError, match="'abc' is not a float"):
+    override(RewardConfig(), "kl_weight", "abc")
+  with pytest.raises(ValueError, match="not a bool"):
+    override(RewardConfig(), "use_action", "maybe")
+
+
+def test_cli_set_overrides_reach_the_configs_and_bad_ones_exit_2(capsys):
+  from infomax import run as cli
+
+  args = cli.build_parser().parse_args(
+      ["--env", "point_nav", "--num-envs", "8", "--cycles", "4", "--labels", "8",
+       "--set", "reward.kl_weight=0.1", "--set", "loop.reward_fit_steps=7",
+       "--set", "query.num_candidates=12", "--set", "env.episode_length=30",
+       "--set", "algo.learning_rate=5e-4"])
+  setup = cli._Setup(args)
+  assert setup.reward.kl_weight == 0.1 and setup.loop.reward_fit_steps == 7
+  assert setup.query.num_candidates == 12 and setup.algo_cfg.learning_rate == 5e-4
+  assert setup.env_overrides["episode_length"] == 30
+  assert setup.record(args)["reward"]["kl_weight"] == 0.1
+  for bad, message in ((["--set", "foo.x=1"], "unknown section 'foo'; valid: env, rl"),
+                       (["--set", "reward.kl_weight"], "expected SECTION.FIELD=VALUE"),
+                       (["--set", "reward.klw=1"], "--set reward.klw=1: RewardConfig has no field"),
+                       (["--true-reward", "--set", "loop.reward_fit_steps=1"], "--true-reward")):
+    assert cli.main(["--env", "point_nav", *bad]) == 2
+    assert message in capsys.readouterr().err
