@@ -233,6 +233,12 @@ class RewardConfig:
   navigation: -||s - g||). On point_nav r_hat(o, a) explained the preferences partly by the move
   direction, and its peak over positions lay 1.0-1.4 from the goal; r_hat(o) put it 0.1-0.4 from
   it (2 seeds, 200 labels, 2026-12-12)."""
+  normalize_inputs: bool = False
+  """Standardise the observation part of r_hat's input, (o - m) / s, with the mean m and standard
+  deviation s (floored at 1e-3) of the first rollout's observations, then frozen for the rest of
+  the run, so that the labels stored in D and every later prediction see the same function.
+  Off, r_hat sees raw observations: reacher's joint velocities are tens of times its
+  fingertip-to-target vector, the feature its reward depends on."""
   policy_reward: str = "sample"
   """Reward handed to RL: sample (one posterior sample per policy update, as the seed does;
   a random member for the ensemble) or mean (the posterior-mean / ensemble-mean prediction)."""

@@ -50,6 +50,36 @@ from infomax.types import PRNGKey
 NAN = float("nan")
 
 
+class FeatureNorm(NamedTuple):
+  """Fixed statistics standardising r_hat's observation input (``RewardConfig.normalize_inputs``).
+
+  Attributes:
+    mean: [obs] mean of the first rollout's observations (zeros until set).
+    std: [obs] their standard deviation, floored at ``_MIN_FEATURE_STD`` (ones until set).
+    ready: bool scalar, whether the statistics have been taken (they are never updated after).
+  """
+
+  mean: jax.Array
+  std: jax.Array
+  ready: jax.Array
+
+
+_MIN_FEATURE_STD = 1e-3
+
+
+def init_feature_norm(observation_size: int) -> FeatureNorm:
+  return FeatureNorm(mean=jnp.zeros((observation_size,)), std=jnp.ones((observation_size,)),
+                     ready=jnp.zeros((), bool))
+
+
+def take_feature_norm(norm: FeatureNorm, obs: jax.Array) -> FeatureNorm:
+  """``norm`` unchanged if ready, else the statistics of ``obs`` [..., obs] over its leading axes."""
+  flat = obs.reshape(-1, obs.shape[-1])
+  fresh = FeatureNorm(mean=flat.mean(0), std=jnp.maximum(flat.std(0), _MIN_FEATURE_STD),
+                      ready=jnp.ones((), bool))
+  return jax.tree.map(lambda old, new: jnp.where(norm.ready, old, new), norm, fresh)
+
+
 class CycleState(NamedTuple):
   """The full state of a run (a pytree: checkpointed as is).
 
@@ -57,6 +87,7 @@ class CycleState(NamedTuple):
     policy: policy optimiser state (networks, optimiser, observation normaliser).
     reward: reward model training state.
     reward_norm: running moments of the policy reward.
+    feature_norm: the fixed standardisation of r_hat's observation input.
     label_model: the tie model psi.
     labels: the label buffer D.
     env: batched environment state.
@@ -68,6 +99,7 @@ class CycleState(NamedTuple):
   policy: PolicyState
   reward: RewardState
   reward_norm: RewardNormalizer
+  feature_norm: FeatureNorm
   label_model: LabelModel
   labels: LabelBuffer
   env: State
@@ -204,8 +236,11 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
   reward_model = make_reward_model(reward_cfg, feature_size)
   policy_reward: PolicyReward = make_policy_reward(reward_model, reward_cfg)
 
-  def reward_view(data):
-    """The rollout as the reward model sees it: actions zeroed unless ``reward_cfg.use_action``."""
+  def reward_view(data, norm: FeatureNorm):
+    """The rollout as the reward model sees it: observations standardised by ``norm`` if
+    ``reward_cfg.normalize_inputs``, actions zeroed unless ``reward_cfg.use_action``."""
+    if reward_cfg.normalize_inputs:
+      data = data._replace(obs=(data.obs - norm.mean) / norm.std)
     if reward_cfg.use_action:
       return data
     return data._replace(action=jnp.zeros_like(data.action))
@@ -219,6 +254,7 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
         policy=optimizer.init(k_policy),
         reward=reward_model.init(k_reward),
         reward_norm=policy_reward.init(),
+        feature_norm=init_feature_norm(env.observation_size),
         label_model=selector.init_label_model(),
         labels=init_buffer(max(loop.label_budget, top_t), query_cfg.segment_length, feature_size),
         env=env.reset(jax.random.split(k_env, rl.num_envs)),
@@ -228,7 +264,7 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
   def pose(state: CycleState, data, keys: _RoundKeys, cycle: jax.Array,
            cycle_metrics: dict) -> LabelRequest:
     n = schedule[cycle // loop.label_every]
-    candidates = selector.propose(reward_view(data), keys.propose)
+    candidates = selector.propose(reward_view(data, state.feature_norm), keys.propose)
     query = selector.select(state.reward.params, state.label_model, candidates, keys.select)
     asked = query.valid & (jnp.arange(top_t) < n)
     seg = candidates.segments
@@ -282,12 +318,14 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
   def act(state: CycleState, keys: _CycleKeys, record_qpos: bool = False):
     env_state, data = collect(env, lambda o, k: optimizer.act(state.policy, o, k), state.env,
                               keys.roll, rl.unroll_length, record_qpos=record_qpos)
-    seen = reward_view(data)
+    feature_norm = take_feature_norm(state.feature_norm, data.obs)
+    seen = reward_view(data, feature_norm)
     reward, reward_norm = policy_reward.reward(state.reward.params, state.reward_norm, seen.obs,
                                                seen.action, keys.reward)
     policy, policy_metrics = optimizer.update(state.policy, data._replace(qpos=None), reward,
                                               keys.update)
-    state = state._replace(policy=policy, reward_norm=reward_norm, env=env_state)
+    state = state._replace(policy=policy, reward_norm=reward_norm, feature_norm=feature_norm,
+                           env=env_state)
     return state, data, {**policy_metrics, **episode_stats(data)}
 
   def finish(state: CycleState, cycle_metrics: dict, label_metrics: dict):

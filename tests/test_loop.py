@@ -33,7 +33,7 @@ def test_labels_per_round_known_answers():
   assert out.sum() == 101 and len(out) == 10 and (np.diff(out) <= 0).all()
 
 
-def _small_cycle(num_cycles=6, budget=12, scheme="random", top_t=None):
+def _small_cycle(num_cycles=6, budget=12, scheme="random", top_t=None, normalize_inputs=False):
   pre = preset("point_nav")
   env = make_env("point_nav", **pre.env_overrides)
   rl = dataclasses.replace(pre.rl, num_envs=8, unroll_length=20)
@@ -43,11 +43,26 @@ def _small_cycle(num_cycles=6, budget=12, scheme="random", top_t=None):
   top_t = top_t or int(labels_per_round(loop).max())
   query = QueryConfig(scheme=scheme, segment_length=10, num_candidates=16, top_t=top_t,
                       num_samples=2)
-  return make_cycle(env, rl, opt, loop, RewardConfig(batch_size=8, num_samples=2), query)
+  return make_cycle(env, rl, opt, loop, RewardConfig(batch_size=8, num_samples=2,
+                                                    normalize_inputs=normalize_inputs), query)
+
+
+def test_take_feature_norm_known_answer_then_frozen():
+  from infomax.loop import init_feature_norm, take_feature_norm
+
+  obs = jnp.array([[[1.0, 5.0]], [[3.0, 5.0]]])           # [T = 2, B = 1, obs = 2]
+  norm = jax.jit(take_feature_norm)(init_feature_norm(2), obs)
+  np.testing.assert_allclose(norm.mean, [2.0, 5.0])
+  np.testing.assert_allclose(norm.std, [1.0, 1e-3])       # the constant feature hits the floor
+  assert bool(norm.ready)
+  again = take_feature_norm(norm, obs * 10.0)              # taken once, never updated
+  np.testing.assert_allclose(again.mean, norm.mean)
+  np.testing.assert_allclose(again.std, norm.std)
 
 
 def test_cycle_uses_exactly_its_budget_and_seeds_match():
-  cycle = _small_cycle()
+  # Input standardisation on (RewardConfig.normalize_inputs), which the MJX presets use.
+  cycle = _small_cycle(normalize_inputs=True)
   keys = jax.random.split(jax.random.PRNGKey(0), 2)
   cycle_keys = jax.vmap(lambda k: jax.random.split(k, 6))(jax.random.split(jax.random.PRNGKey(1), 2))
   states = jax.jit(jax.vmap(cycle.init))(keys)
@@ -66,6 +81,11 @@ def test_cycle_uses_exactly_its_budget_and_seeds_match():
     np.testing.assert_allclose(a, b[1], rtol=2e-4, atol=1e-5)
   np.testing.assert_allclose(m_alone["episode_return"], metrics["episode_return"][1], rtol=1e-4)
   assert run_seeds._cache_size() == 1
+  # The statistics were taken from the first rollout: point_nav starts at the centre and moves
+  # at most 0.1 a step, so 20 steps stay within 2 of it and the std is well under 1.
+  assert np.asarray(final.feature_norm.ready).all()
+  assert (np.asarray(final.feature_norm.std) < 1.0).all()
+  assert (np.abs(np.asarray(final.feature_norm.mean)) < 2.0).all()
 
 
 def test_inconsistent_config_names_the_value():
