@@ -1,0 +1,69 @@
+"""What a reacher run's learned reward encodes: r_hat against the two terms of the true reward.
+
+Loads the newest checkpoint of a ``python -m infomax.run --env reacher --out DIR`` run, takes
+every step of every labelled segment in its label buffer D, and compares the posterior-mean
+reward r_hat(o_t, a_t) with reacher's two reward terms computed from the same features:
+dist = -||fingertip - target|| (the observation's last three entries) and ctrl = -||a||^2. It
+prints the correlations, a least-squares fit r_hat ~ alpha dist + beta ctrl + c with its R^2,
+and the range of distances the labels covered. (Brax's dist term uses the observation after the
+step; this uses the one the reward model sees, o_t, so it is off by one step.)
+
+Usage:
+  python experiments/probe_reward.py runs/reacher
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def main() -> None:
+  ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  ap.add_argument("out", help="a run's --out folder (config.json and checkpoints/)")
+  a = ap.parse_args()
+
+  import jax
+  import jax.numpy as jnp
+  import numpy as np
+
+  from infomax import checkpoint
+  from infomax import run as cli
+
+  with open(f"{a.out}/config.json") as f:
+    saved = json.load(f)["args"]
+  if saved["env"] != "reacher" or saved["true_reward"]:
+    raise SystemExit(f"{a.out}: expected a reacher preference run (got env {saved['env']!r}, "
+                     f"true_reward {saved['true_reward']})")
+  args = argparse.Namespace(**{**vars(cli.build_parser().parse_args([])), **saved})
+  setup = cli._Setup(args)
+  program = setup.program
+  abstract = jax.eval_shape(program.init, jax.random.PRNGKey(0))
+  abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct((args.seeds,) + x.shape, x.dtype),
+                          abstract)
+  step, states = checkpoint.restore(f"{a.out}/checkpoints", abstract)
+  obs_dim = setup.env.observation_size
+  for s in range(args.seeds):
+    state = jax.tree.map(lambda x: x[s], states)
+    n = min(int(state.labels.count), state.labels.valid.shape[0])
+    feats = np.concatenate([np.asarray(state.labels.seg1[:n]), np.asarray(state.labels.seg2[:n])])
+    x = feats.reshape(-1, feats.shape[-1])
+    r = np.asarray(program.reward_model.mean(state.reward.params, jnp.asarray(x)))
+    obs, act = x[:, :obs_dim], x[:, obs_dim:]
+    if setup.reward.normalize_inputs:
+      obs = obs * np.asarray(state.feature_norm.std) + np.asarray(state.feature_norm.mean)
+    dist = -np.linalg.norm(obs[:, -3:], axis=1)
+    ctrl = -(act ** 2).sum(1)
+    design = np.stack([dist, ctrl, np.ones_like(dist)], 1)
+    coef, *_ = np.linalg.lstsq(design, r, rcond=None)
+    r2 = 1 - np.mean((r - design @ coef) ** 2) / r.var()
+    corr = lambda u: np.corrcoef(r, u)[0, 1] if u.std() > 0 else float("nan")  # noqa: E731
+    print(f"{a.out} seed {args.seed + s}, cycle {step}, {n} labels, {len(r)} steps:")
+    print(f"  corr(r_hat, dist) {corr(dist):.3f}  corr(r_hat, ctrl) {corr(ctrl):.3f}  "
+          f"corr(r_hat, dist + ctrl) {corr(dist + ctrl):.3f}")
+    print(f"  r_hat ~ {coef[0]:.3f} dist + {coef[1]:.3f} ctrl + {coef[2]:.3f}, R^2 {r2:.3f}")
+    print(f"  ||tip - target|| in the labels: 5/50/95% {np.percentile(-dist, [5, 50, 95]).round(3)}")
+
+
+if __name__ == "__main__":
+  main()
