@@ -303,6 +303,11 @@ class QueryConfig:
   """T, steps per segment."""
   num_candidates: int = 64
   """m, segments cut from the current rollouts."""
+  candidate_envs: int | None = None
+  """Environments the m segments are cut from: None for all of them, else this many, drawn
+  anew each round, so that more candidate pairs share an episode (and its target, on reacher).
+  If they hold fewer than m windows inside episodes, the rest are windows across episode
+  boundaries, then windows of the other environments."""
   num_pairs: int | None = None
   """Candidate pairs scored per round: None for all m (m - 1) / 2, else a random subset of
   distinct pairs of this size."""
@@ -331,6 +336,8 @@ class QueryConfig:
               "tie_fit_steps")
     _check(2 <= self.num_candidates <= MAX_QUERY_SEGMENTS, "num_candidates",
            self.num_candidates, f"an integer, 2 <= value <= {MAX_QUERY_SEGMENTS}")
+    _check(self.candidate_envs is None or self.candidate_envs >= 1, "candidate_envs",
+           self.candidate_envs, "None or an integer >= 1")
     all_pairs = self.num_candidates * (self.num_candidates - 1) // 2
     _check(self.num_pairs is None or 1 <= self.num_pairs <= all_pairs, "num_pairs",
            self.num_pairs, f"None or 1 <= value <= num_candidates * (num_candidates - 1) / 2 "

@@ -570,6 +570,23 @@ def test_cut_segments_stay_inside_episodes():
     cut(data, jax.random.PRNGKey(0), 2, 7)
 
 
+def test_cut_segments_from_a_few_envs():
+  # T_roll = 6, B = 5, T = 3: 4 windows per env, no episode ends. From 2 envs, 8 windows exist,
+  # so 8 segments use exactly 2 envs; a ninth must come from a third env (static shape).
+  data = _rollout(6, 5, jnp.zeros((6, 5)))
+  cut = jax.jit(cut_segments, static_argnums=(2, 3, 4))
+  for seed in range(3):
+    seg = cut(data, jax.random.PRNGKey(seed), 8, 3, 2)
+    envs = set(np.asarray(seg.env).tolist())
+    assert len(envs) == 2 and len({(int(t), int(e)) for t, e in zip(seg.time, seg.env)}) == 8
+    assert len(set(np.asarray(cut(data, jax.random.PRNGKey(seed), 9, 3, 2).env).tolist())) == 3
+  drawn = {frozenset(np.asarray(cut(data, jax.random.PRNGKey(s), 8, 3, 2).env).tolist())
+           for s in range(12)}
+  assert len(drawn) > 1   # the envs are drawn, not fixed
+  with pytest.raises(ValueError, match="num_envs=6"):
+    cut(data, jax.random.PRNGKey(0), 4, 3, 6)
+
+
 # ---------------------------------------------------------------------------------------------
 # Config and selector
 
@@ -581,7 +598,8 @@ def test_query_config_validation():
                                                             "num_candidates"),
                         ({"num_candidates": 4, "num_pairs": 7}, "num_pairs"),
                         ({"num_candidates": 4, "top_t": 7}, "top_t"),
-                        ({"log_tie_min": 6.0}, "log_tie_min")]:
+                        ({"log_tie_min": 6.0}, "log_tie_min"),
+                        ({"candidate_envs": 0}, "candidate_envs")]:
     with pytest.raises(ValueError, match=f"^{field}="):
       QueryConfig(**kwargs)
   assert QueryConfig(num_candidates=10).pairs_per_round == 45

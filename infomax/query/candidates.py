@@ -35,7 +35,7 @@ class Segments(NamedTuple):
 
 
 def cut_segments(data: Transition, key: PRNGKey, num_segments: int,
-                 segment_length: int) -> Segments:
+                 segment_length: int, num_envs: int | None = None) -> Segments:
   """Cuts m distinct windows of T steps from a rollout, none across an episode boundary.
 
   A window starting at step t of environment b is inside one episode when no step t..t+T-2
@@ -48,6 +48,9 @@ def cut_segments(data: Transition, key: PRNGKey, num_segments: int,
     key: PRNG key.
     num_segments: m, static.
     segment_length: T, static.
+    num_envs: if given, the windows are drawn from this many environments only (drawn uniformly
+      without replacement, static), so that more pairs share an episode and its context (for
+      reacher: its target); None draws from all B.
 
   Returns:
     ``Segments`` with leading axis m.
@@ -63,9 +66,18 @@ def cut_segments(data: Transition, key: PRNGKey, num_segments: int,
   if not 1 <= num_segments <= num_starts * batch:
     raise ValueError(f"num_segments={num_segments!r} is invalid; allowed: 1 <= value <= "
                      f"{num_starts * batch} windows of {segment_length} steps in the rollout")
+  if num_envs is not None and not 1 <= num_envs <= batch:
+    raise ValueError(f"num_envs={num_envs!r} is invalid; allowed: None or 1 <= value <= {batch} "
+                     f"environments in the rollout")
+  k_envs, key = jax.random.split(key) if num_envs is not None else (None, key)
   ends = jnp.concatenate([jnp.zeros((1, batch)), jnp.cumsum(data.done, axis=0)])  # [T_roll+1, B]
   crossings = ends[segment_length - 1:segment_length - 1 + num_starts] - ends[:num_starts]
-  log_weight = jnp.where(crossings > 0, _EXCLUDED, 0.0).reshape(-1)         # [num_starts * B]
+  log_weight = jnp.where(crossings > 0, _EXCLUDED, 0.0)                     # [num_starts, B]
+  if num_envs is not None:  # Windows of the other environments rank below every allowed one.
+    _, chosen = jax.lax.top_k(jax.random.gumbel(k_envs, (batch,)), num_envs)
+    allowed = jnp.zeros((batch,), bool).at[chosen].set(True)
+    log_weight = jnp.where(allowed, log_weight, 2 * _EXCLUDED)
+  log_weight = log_weight.reshape(-1)                                          # [num_starts * B]
   scores = log_weight + jax.random.gumbel(key, log_weight.shape)
   _, flat = jax.lax.top_k(scores, num_segments)
   time, env = (flat // batch).astype(jnp.int32), (flat % batch).astype(jnp.int32)

@@ -115,7 +115,8 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
 
   def propose(rollout, key):
     k_segments, k_pairs = jax.random.split(key)
-    segments = cand.cut_segments(rollout, k_segments, cfg.num_candidates, cfg.segment_length)
+    segments = cand.cut_segments(rollout, k_segments, cfg.num_candidates, cfg.segment_length,
+                                 cfg.candidate_envs)
     pairs = cand.pair_indices(k_pairs, cfg.num_candidates, cfg.num_pairs)
     return Candidates(segments=segments, pairs=pairs)
 
