@@ -27,7 +27,7 @@ def main() -> None:
   import jax.numpy as jnp
   import numpy as np
 
-  from infomax import checkpoint
+  from infomax import checkpoint, sharding
   from infomax import run as cli
 
   with open(f"{a.out}/config.json") as f:
@@ -38,9 +38,9 @@ def main() -> None:
   args = argparse.Namespace(**{**vars(cli.build_parser().parse_args([])), **saved})
   setup = cli._Setup(args)
   program = setup.program
-  abstract = jax.eval_shape(program.init, jax.random.PRNGKey(0))
-  abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct((args.seeds,) + x.shape, x.dtype),
-                          abstract)
+  # The abstract state ``python -m infomax.run --resume`` restores into.
+  abstract = sharding.shard(program, sharding.make_mesh(args.devices, args.seed_devices)) \
+      .abstract_state(args.seeds)
   step, states = checkpoint.restore(f"{a.out}/checkpoints", abstract)
   obs_dim = setup.env.observation_size
   for s in range(args.seeds):

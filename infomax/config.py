@@ -357,10 +357,22 @@ class QueryConfig:
     return self.num_pairs
 
 
-def _parse_value(text: str, current: Any, where: str) -> Any:
-  """``text`` read as the type of ``current`` (the field's present value)."""
+def parse_literal(text: str) -> Any:
+  """``text`` as a Python literal (``ast.literal_eval``: 0.1, None, (64, 64), ...).
+
+  Raises:
+    ValueError: if it is not one.
+  """
   import ast
 
+  try:
+    return ast.literal_eval(text)
+  except (ValueError, SyntaxError):
+    raise ValueError(f"{text!r} is not a Python literal (e.g. 0.1, None, (64, 64))") from None
+
+
+def _parse_value(text: str, current: Any, where: str) -> Any:
+  """``text`` read as the type of ``current`` (the field's present value)."""
   if isinstance(current, bool):
     low = text.strip().lower()
     if low in ("true", "1", "yes", "on"):
@@ -379,10 +391,9 @@ def _parse_value(text: str, current: Any, where: str) -> Any:
   if isinstance(current, str):
     return text
   try:  # Tuples, None and optional numbers: a Python literal.
-    value = ast.literal_eval(text)
-  except (ValueError, SyntaxError):
-    raise ValueError(f"{where}: {text!r} is not a Python literal (e.g. 0.1, None, (64, 64))") \
-        from None
+    value = parse_literal(text)
+  except ValueError as e:
+    raise ValueError(f"{where}: {e}") from None
   if isinstance(current, tuple) and isinstance(value, list):
     value = tuple(value)
   return value

@@ -318,7 +318,8 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
   def act(state: CycleState, keys: _CycleKeys, record_qpos: bool = False):
     env_state, data = collect(env, lambda o, k: optimizer.act(state.policy, o, k), state.env,
                               keys.roll, rl.unroll_length, record_qpos=record_qpos)
-    feature_norm = take_feature_norm(state.feature_norm, data.obs)
+    feature_norm = (take_feature_norm(state.feature_norm, data.obs)
+                    if reward_cfg.normalize_inputs else state.feature_norm)
     seen = reward_view(data, feature_norm)
     reward, reward_norm = policy_reward.reward(state.reward.params, state.reward_norm, seen.obs,
                                                seen.action, keys.reward)

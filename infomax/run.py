@@ -194,11 +194,11 @@ def _apply(cfg, items, section: str):
 
 def _literal(text: str):
   """An env override's value: a Python literal where it reads as one, else the string."""
-  import ast
+  from infomax.config import parse_literal
 
   try:
-    return ast.literal_eval(text)
-  except (ValueError, SyntaxError):
+    return parse_literal(text)
+  except ValueError:
     return text
 
 
@@ -213,7 +213,7 @@ class _Setup:
     from infomax.rl import make_optimizer, make_trainer
 
     pre = preset(args.env)
-    sets = _parse_sets(getattr(args, "set", None) or [], args.true_reward)
+    sets = _parse_sets(args.set, args.true_reward)
     env_overrides = dict(pre.env_overrides)
     if args.episode_length:
       env_overrides["episode_length"] = args.episode_length

@@ -12,8 +12,8 @@ import sys
 # With no working backend MUJOCO_GL=disable (MuJoCo imports without OpenGL) and the one
 # offscreen-rendering test is skipped, saying so.
 _PROBE = "import mujoco; c = mujoco.GLContext(8, 8); c.make_current(); c.free()"
-OFFSCREEN_GL = os.environ.get("MUJOCO_GL") or None
-if OFFSCREEN_GL is None and not os.environ.get("DISPLAY"):
+_gl = os.environ.get("MUJOCO_GL") or None
+if _gl is None and not os.environ.get("DISPLAY"):
   for _backend in ("egl", "osmesa"):
     try:
       _ok = subprocess.run([sys.executable, "-c", _PROBE], env={**os.environ, "MUJOCO_GL": _backend},
@@ -21,9 +21,9 @@ if OFFSCREEN_GL is None and not os.environ.get("DISPLAY"):
     except subprocess.TimeoutExpired:
       _ok = False
     if _ok:
-      OFFSCREEN_GL = _backend
+      _gl = _backend
       break
-  os.environ["MUJOCO_GL"] = OFFSCREEN_GL or "disable"
+  os.environ["MUJOCO_GL"] = _gl or "disable"
 
 # Known-answer and fast-vs-reference comparisons assume float32 matmuls. On a GPU, XLA's default
 # precision may use TF32 (10-bit mantissa), which is outside their 1e-5 tolerances: on an H100
