@@ -45,6 +45,11 @@ class NetworkConfig:
   """tanh_normal only: the pre-tanh Gaussian's std is softplus(raw) + min_std (Brax's default,
   1e-3). A larger floor keeps the policy's log-probabilities from becoming so sharp that one PPO
   update moves the policy far (seen on reacher: entropy falling to -5.7, then approx KL 1e4)."""
+  std_scale: float = 1.0
+  """tanh_normal only: Brax's ``var_scale``: the pre-tanh std is (softplus(raw) + min_std) *
+  std_scale, so an untrained policy (raw ~ 0) starts at std ~ 0.69 * std_scale and the floor is
+  min_std * std_scale. Below 1, the first rollouts' actions are smaller (0.4 on reacher, so that
+  the first labels are not all decided by the control cost: no better, 2026-12-13)."""
 
   def __post_init__(self):
     object.__setattr__(self, "policy_hidden", tuple(int(h) for h in self.policy_hidden))
@@ -57,6 +62,9 @@ class NetworkConfig:
     _check(self.distribution in DISTRIBUTIONS, "distribution", self.distribution,
            ", ".join(DISTRIBUTIONS))
     _check(self.min_std > 0, "min_std", self.min_std, "a positive float")
+    _check(self.std_scale > 0, "std_scale", self.std_scale, "a positive float")
+    _check(self.distribution == "tanh_normal" or self.std_scale == 1.0, "std_scale",
+           self.std_scale, "1.0 unless distribution is tanh_normal")
     _check(self.distribution == "tanh_normal" or self.min_std == BRAX_MIN_STD, "min_std",
            self.min_std, f"{BRAX_MIN_STD} (Brax's) unless distribution is tanh_normal")
 
@@ -239,6 +247,13 @@ class RewardConfig:
   the run, so that the labels stored in D and every later prediction see the same function.
   Off, r_hat sees raw observations: reacher's joint velocities are tens of times its
   fingertip-to-target vector, the feature its reward depends on."""
+  hidden_obs: tuple[int, ...] = ()
+  """Observation entries r_hat does not see (zeroed in its input, after ``normalize_inputs``),
+  e.g. parts of the state that the agent cannot change. Reacher's observation holds the target's
+  position (entries 4, 5) beside the fingertip-to-target vector (8-10): while the arm rests,
+  the two are the same information, and preferences between resting arms can be explained by
+  where the target happens to be, which no policy can change. Hiding 4, 5 did not get
+  reacher's arm to the target either (2026-12-13, ``experiments/README.md``)."""
   policy_reward: str = "sample"
   """Reward handed to RL: sample (one posterior sample per policy update, as the seed does;
   a random member for the ensemble) or mean (the posterior-mean / ensemble-mean prediction)."""
@@ -248,6 +263,10 @@ class RewardConfig:
 
   def __post_init__(self):
     object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+    object.__setattr__(self, "hidden_obs", tuple(int(i) for i in self.hidden_obs))
+    _check(all(i >= 0 for i in self.hidden_obs) and
+           len(set(self.hidden_obs)) == len(self.hidden_obs), "hidden_obs", self.hidden_obs,
+           "distinct observation indices >= 0")
     _check(self.model in REWARD_MODELS, "model", self.model, ", ".join(REWARD_MODELS))
     _check(len(self.hidden) > 0 and all(h > 0 for h in self.hidden), "hidden", self.hidden,
            "one or more positive layer widths")

@@ -232,6 +232,9 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
   if query_cfg.num_candidates > windows:
     raise ValueError(f"num_candidates={query_cfg.num_candidates} is invalid; allowed: at most "
                      f"{windows} segments of {query_cfg.segment_length} steps per rollout")
+  if any(i >= env.observation_size for i in reward_cfg.hidden_obs):
+    raise ValueError(f"hidden_obs={reward_cfg.hidden_obs} is invalid; allowed: indices below "
+                     f"the observation size {env.observation_size}")
   feature_size = env.observation_size + env.action_size
   reward_model = make_reward_model(reward_cfg, feature_size)
   policy_reward: PolicyReward = make_policy_reward(reward_model, reward_cfg)
@@ -241,6 +244,8 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
     ``reward_cfg.normalize_inputs``, actions zeroed unless ``reward_cfg.use_action``."""
     if reward_cfg.normalize_inputs:
       data = data._replace(obs=(data.obs - norm.mean) / norm.std)
+    if reward_cfg.hidden_obs:
+      data = data._replace(obs=data.obs.at[..., list(reward_cfg.hidden_obs)].set(0.0))
     if reward_cfg.use_action:
       return data
     return data._replace(action=jnp.zeros_like(data.action))

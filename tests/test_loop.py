@@ -33,7 +33,8 @@ def test_labels_per_round_known_answers():
   assert out.sum() == 101 and len(out) == 10 and (np.diff(out) <= 0).all()
 
 
-def _small_cycle(num_cycles=6, budget=12, scheme="random", top_t=None, normalize_inputs=False):
+def _small_cycle(num_cycles=6, budget=12, scheme="random", top_t=None, normalize_inputs=False,
+                 hidden_obs=()):
   pre = preset("point_nav")
   env = make_env("point_nav", **pre.env_overrides)
   rl = dataclasses.replace(pre.rl, num_envs=8, unroll_length=20)
@@ -44,7 +45,8 @@ def _small_cycle(num_cycles=6, budget=12, scheme="random", top_t=None, normalize
   query = QueryConfig(scheme=scheme, segment_length=10, num_candidates=16, top_t=top_t,
                       num_samples=2)
   return make_cycle(env, rl, opt, loop, RewardConfig(batch_size=8, num_samples=2,
-                                                    normalize_inputs=normalize_inputs), query)
+                                                    normalize_inputs=normalize_inputs,
+                                                    hidden_obs=hidden_obs), query)
 
 
 def test_take_feature_norm_known_answer_then_frozen():
@@ -88,9 +90,23 @@ def test_cycle_uses_exactly_its_budget_and_seeds_match():
   assert (np.abs(np.asarray(final.feature_norm.mean)) < 2.0).all()
 
 
+def test_hidden_obs_never_reach_the_reward_model():
+  # point_nav's y hidden from r_hat (RewardConfig.hidden_obs): one labelling round of 4 labels.
+  cycle = _small_cycle(num_cycles=2, budget=4, hidden_obs=(1,))
+  state = cycle.init(jax.random.PRNGKey(0))
+  final, _ = jax.jit(cycle.run)(state, jax.random.split(jax.random.PRNGKey(1), 2))
+  seg = np.asarray(final.labels.seg1)[:4]                        # [4 labels, T, obs + act]
+  assert int(final.labels.count) == 4
+  assert (seg[..., 1] == 0).all() and seg[..., 0].std() > 0.01   # x moves, y is never seen
+
+
 def test_inconsistent_config_names_the_value():
   with pytest.raises(ValueError, match="top_t"):
     _small_cycle(budget=40, top_t=3)
+  with pytest.raises(ValueError, match="hidden_obs"):
+    _small_cycle(hidden_obs=(2,))                                # point_nav's obs has 2 entries
+  with pytest.raises(ValueError, match="hidden_obs"):
+    RewardConfig(hidden_obs=(1, 1))
 
 
 def _cli(out, *extra):

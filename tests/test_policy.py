@@ -207,3 +207,17 @@ def test_min_std_floors_the_tanh_normal_scale():
     NetworkConfig(min_std=0.0)
   with pytest.raises(ValueError, match="min_std"):
     NetworkConfig(min_std=0.05, distribution="normal")
+
+
+def test_std_scale_multiplies_the_tanh_normal_scale():
+  from infomax.policy.networks import make_networks
+
+  # (softplus(raw) + min_std) * std_scale: at raw = 0, (log 2 + 0.05) * 0.4; at raw = -30, the
+  # floor 0.05 * 0.4.
+  nets = make_networks(3, 2, NetworkConfig(min_std=0.05, std_scale=0.4))
+  scale = nets.parametric_action_distribution.create_dist(jnp.array([0.0, 0.0, 0.0, -30.0])).scale
+  np.testing.assert_allclose(scale, [(np.log(2.0) + 0.05) * 0.4, 0.05 * 0.4], rtol=1e-6)
+  with pytest.raises(ValueError, match="std_scale"):
+    NetworkConfig(std_scale=0.0)
+  with pytest.raises(ValueError, match="std_scale"):
+    NetworkConfig(std_scale=0.5, distribution="normal")

@@ -92,7 +92,7 @@ def make_networks(observation_size: int, action_size: int, cfg: NetworkConfig) -
   # Brax's make_ppo_networks does not take min_std; the distribution has no parameters of its own,
   # so swapping it keeps the networks and their parameter shapes.
   return nets.replace(parametric_action_distribution=brax_distribution.NormalTanhDistribution(
-      event_size=action_size, min_std=cfg.min_std))
+      event_size=action_size, min_std=cfg.min_std, var_scale=cfg.std_scale))
 
 
 def init_params(networks: PolicyNetworks, observation_size: int, key: PRNGKey):
