@@ -187,10 +187,22 @@ class LoopConfig:
   """c / rounds of the anneal schedule; larger is flatter."""
   reward_fit_steps: int = 100
   """Reward-model Adam steps after each labelling round."""
+  explore_envs: int = 0
+  """Exploration candidates: on a labelling round, this many environments (the batch's first,
+  from their current states) are also stepped for ``unroll_length`` steps with i.i.d. uniform
+  random actions in [-explore_scale, explore_scale], and the candidate segments are cut from the
+  policy's rollout and this one together. The branch is thrown away afterwards (the policy goes
+  on from its own states and never trains on it); it costs explore_envs x unroll_length x
+  action_repeat env steps a round. 0 (default): candidates from the policy's rollout only, as in
+  the seed."""
+  explore_scale: float = 0.2
+  """Half-width of the exploration branch's uniform random actions (see ``explore_envs``)."""
 
   def __post_init__(self):
     _positive(self, "num_cycles", "label_budget", "label_every", "anneal_scale",
               "reward_fit_steps")
+    _check(self.explore_envs >= 0, "explore_envs", self.explore_envs, "an integer >= 0")
+    _check(0 < self.explore_scale <= 1, "explore_scale", self.explore_scale, "0 < value <= 1")
     _check(self.schedule in LABEL_SCHEDULES, "schedule", self.schedule, ", ".join(LABEL_SCHEDULES))
 
   @property

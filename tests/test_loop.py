@@ -34,13 +34,13 @@ def test_labels_per_round_known_answers():
 
 
 def _small_cycle(num_cycles=6, budget=12, scheme="random", top_t=None, normalize_inputs=False,
-                 hidden_obs=()):
+                 hidden_obs=(), explore_envs=0):
   pre = preset("point_nav")
   env = make_env("point_nav", **pre.env_overrides)
   rl = dataclasses.replace(pre.rl, num_envs=8, unroll_length=20)
   opt = make_optimizer(env, rl, dataclasses.replace(pre.ppo, num_minibatches=2))
   loop = LoopConfig(num_cycles=num_cycles, label_budget=budget, label_every=2,
-                    schedule="constant", reward_fit_steps=5)
+                    schedule="constant", reward_fit_steps=5, explore_envs=explore_envs)
   top_t = top_t or int(labels_per_round(loop).max())
   query = QueryConfig(scheme=scheme, segment_length=10, num_candidates=16, top_t=top_t,
                       num_samples=2)
@@ -90,14 +90,20 @@ def test_cycle_uses_exactly_its_budget_and_seeds_match():
   assert (np.abs(np.asarray(final.feature_norm.mean)) < 2.0).all()
 
 
-def test_hidden_obs_never_reach_the_reward_model():
-  # point_nav's y hidden from r_hat (RewardConfig.hidden_obs): one labelling round of 4 labels.
-  cycle = _small_cycle(num_cycles=2, budget=4, hidden_obs=(1,))
+def test_hidden_obs_and_exploration_candidates():
+  # point_nav's y hidden from r_hat (RewardConfig.hidden_obs), and an exploration branch of all
+  # 8 envs (LoopConfig.explore_envs): one labelling round of 4 labels, in one program.
+  cycle = _small_cycle(num_cycles=2, budget=4, hidden_obs=(1,), explore_envs=8)
   state = cycle.init(jax.random.PRNGKey(0))
   final, _ = jax.jit(cycle.run)(state, jax.random.split(jax.random.PRNGKey(1), 2))
-  seg = np.asarray(final.labels.seg1)[:4]                        # [4 labels, T, obs + act]
+  seg = np.asarray(jnp.concatenate([final.labels.seg1[:4], final.labels.seg2[:4]]))  # [8, T, 4]
   assert int(final.labels.count) == 4
   assert (seg[..., 1] == 0).all() and seg[..., 0].std() > 0.01   # x moves, y is never seen
+  # Half the candidate windows come from the branch, whose actions are uniform in [-0.2, 0.2];
+  # the policy's (tanh-Gaussian, std ~0.7) put all 20 of a segment's action entries there with
+  # probability ~1e-9, so a small segment is one of the branch's.
+  small = (np.abs(seg[..., 2:]) <= 0.2 + 1e-6).all(axis=(1, 2))
+  assert small.any(), small
 
 
 def test_inconsistent_config_names_the_value():
@@ -107,6 +113,10 @@ def test_inconsistent_config_names_the_value():
     _small_cycle(hidden_obs=(2,))                                # point_nav's obs has 2 entries
   with pytest.raises(ValueError, match="hidden_obs"):
     RewardConfig(hidden_obs=(1, 1))
+  with pytest.raises(ValueError, match="explore_envs"):
+    _small_cycle(explore_envs=9)                                 # 8 envs
+  with pytest.raises(ValueError, match="explore_scale"):
+    LoopConfig(explore_scale=0.0)
 
 
 def _cli(out, *extra):
