@@ -187,23 +187,31 @@ class LoopConfig:
   """c / rounds of the anneal schedule; larger is flatter."""
   reward_fit_steps: int = 100
   """Reward-model Adam steps after each labelling round."""
-  explore_envs: int = 0
-  """Exploration candidates: on a labelling round, this many environments (the batch's first,
-  from their current states) are also stepped for ``unroll_length`` steps with i.i.d. uniform
-  random actions in [-explore_scale, explore_scale], and the candidate segments are cut from the
-  policy's rollout and this one together. The branch is thrown away afterwards (the policy goes
-  on from its own states and never trains on it); it costs explore_envs x unroll_length x
-  action_repeat env steps a round. 0 (default): candidates from the policy's rollout only, as in
-  the seed."""
+  explore_fraction: float = 0.0
+  """Exploration candidates: on a labelling round, the batch's first
+  ``explore_envs(num_envs)`` = round(explore_fraction x num_envs) environments (at least one
+  when the fraction is above 0) are also stepped, from their current states, for
+  ``unroll_length`` steps with i.i.d. uniform random actions in [-explore_scale,
+  explore_scale]. The candidate segments are cut from the policy's rollout and this branch
+  together. The branch is thrown away afterwards: the policy goes on from its own states and
+  never trains on it. It costs explore_envs x unroll_length x action_repeat env steps a round.
+  0 (default): candidates from the policy's rollout only, as in the seed."""
   explore_scale: float = 0.2
-  """Half-width of the exploration branch's uniform random actions (see ``explore_envs``)."""
+  """Half-width of the exploration branch's uniform random actions (see ``explore_fraction``)."""
 
   def __post_init__(self):
     _positive(self, "num_cycles", "label_budget", "label_every", "anneal_scale",
               "reward_fit_steps")
-    _check(self.explore_envs >= 0, "explore_envs", self.explore_envs, "an integer >= 0")
+    _check(0 <= self.explore_fraction <= 1, "explore_fraction", self.explore_fraction,
+           "0 <= value <= 1")
     _check(0 < self.explore_scale <= 1, "explore_scale", self.explore_scale, "0 < value <= 1")
     _check(self.schedule in LABEL_SCHEDULES, "schedule", self.schedule, ", ".join(LABEL_SCHEDULES))
+
+  def explore_envs(self, num_envs: int) -> int:
+    """Environments in the exploration branch for a batch of ``num_envs``."""
+    if self.explore_fraction <= 0:
+      return 0
+    return max(1, round(self.explore_fraction * num_envs))
 
   @property
   def num_rounds(self) -> int:

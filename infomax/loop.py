@@ -232,9 +232,7 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
   if query_cfg.num_candidates > windows:
     raise ValueError(f"num_candidates={query_cfg.num_candidates} is invalid; allowed: at most "
                      f"{windows} segments of {query_cfg.segment_length} steps per rollout")
-  if loop.explore_envs > rl.num_envs:
-    raise ValueError(f"explore_envs={loop.explore_envs} is invalid; allowed: at most "
-                     f"num_envs={rl.num_envs}")
+  explore_envs = loop.explore_envs(rl.num_envs)
   if any(i >= env.observation_size for i in reward_cfg.hidden_obs):
     raise ValueError(f"hidden_obs={reward_cfg.hidden_obs} is invalid; allowed: indices below "
                      f"the observation size {env.observation_size}")
@@ -270,7 +268,7 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
         skipped=jnp.zeros((), jnp.int32))
 
   def explore(state: CycleState, data, key: PRNGKey):
-    """``data`` with ``loop.explore_envs`` more environments: a branch of random actions."""
+    """``data`` with ``explore_envs`` more environments: a branch of random actions."""
     def random_act(obs, k):
       action = loop.explore_scale * jax.random.uniform(
           k, (obs.shape[0], env.action_size), minval=-1.0, maxval=1.0)
@@ -278,7 +276,7 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
       params = jax.tree.map(lambda p: jnp.zeros(obs.shape[:1] + p.shape[2:], p.dtype),
                             data.dist_params)
       return action, ActExtras(raw_action=action, log_prob=zeros, dist_params=params)
-    branch = jax.tree.map(lambda x: x[:loop.explore_envs], state.env)
+    branch = jax.tree.map(lambda x: x[:explore_envs], state.env)
     _, extra = collect(env, random_act, branch, key, rl.unroll_length,
                        record_qpos=data.qpos is not None)
     return jax.tree.map(lambda a, b: jnp.concatenate([a, b.astype(a.dtype)], axis=1), data, extra)
@@ -286,7 +284,7 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
   def pose(state: CycleState, data, keys: _RoundKeys, cycle: jax.Array,
            cycle_metrics: dict) -> LabelRequest:
     n = schedule[cycle // loop.label_every]
-    if loop.explore_envs:
+    if explore_envs:
       data = explore(state, data, jax.random.fold_in(keys.propose, 1))
     candidates = selector.propose(reward_view(data, state.feature_norm), keys.propose)
     query = selector.select(state.reward.params, state.label_model, candidates, keys.select)

@@ -34,13 +34,14 @@ def test_labels_per_round_known_answers():
 
 
 def _small_cycle(num_cycles=6, budget=12, scheme="random", top_t=None, normalize_inputs=False,
-                 hidden_obs=(), explore_envs=0):
+                 hidden_obs=(), explore_fraction=0.0):
   pre = preset("point_nav")
   env = make_env("point_nav", **pre.env_overrides)
   rl = dataclasses.replace(pre.rl, num_envs=8, unroll_length=20)
   opt = make_optimizer(env, rl, dataclasses.replace(pre.ppo, num_minibatches=2))
   loop = LoopConfig(num_cycles=num_cycles, label_budget=budget, label_every=2,
-                    schedule="constant", reward_fit_steps=5, explore_envs=explore_envs)
+                    schedule="constant", reward_fit_steps=5,
+                    explore_fraction=explore_fraction)
   top_t = top_t or int(labels_per_round(loop).max())
   query = QueryConfig(scheme=scheme, segment_length=10, num_candidates=16, top_t=top_t,
                       num_samples=2)
@@ -92,8 +93,8 @@ def test_cycle_uses_exactly_its_budget_and_seeds_match():
 
 def test_hidden_obs_and_exploration_candidates():
   # point_nav's y hidden from r_hat (RewardConfig.hidden_obs), and an exploration branch of all
-  # 8 envs (LoopConfig.explore_envs): one labelling round of 4 labels, in one program.
-  cycle = _small_cycle(num_cycles=2, budget=4, hidden_obs=(1,), explore_envs=8)
+  # 8 envs (LoopConfig.explore_fraction): one labelling round of 4 labels, in one program.
+  cycle = _small_cycle(num_cycles=2, budget=4, hidden_obs=(1,), explore_fraction=1.0)
   state = cycle.init(jax.random.PRNGKey(0))
   final, _ = jax.jit(cycle.run)(state, jax.random.split(jax.random.PRNGKey(1), 2))
   seg = np.asarray(jnp.concatenate([final.labels.seg1[:4], final.labels.seg2[:4]]))  # [8, T, 4]
@@ -113,8 +114,11 @@ def test_inconsistent_config_names_the_value():
     _small_cycle(hidden_obs=(2,))                                # point_nav's obs has 2 entries
   with pytest.raises(ValueError, match="hidden_obs"):
     RewardConfig(hidden_obs=(1, 1))
-  with pytest.raises(ValueError, match="explore_envs"):
-    _small_cycle(explore_envs=9)                                 # 8 envs
+  with pytest.raises(ValueError, match="explore_fraction"):
+    LoopConfig(explore_fraction=1.5)
+  # round(fraction x num_envs), at least one when above 0.
+  assert [LoopConfig(explore_fraction=f).explore_envs(256) for f in (0.0, 0.001, 0.5, 1.0)] == \
+      [0, 1, 128, 256]
   with pytest.raises(ValueError, match="explore_scale"):
     LoopConfig(explore_scale=0.0)
 
