@@ -100,7 +100,15 @@ _PRESETS = {
                       reward_scaling=5.0, num_minibatches=32, num_updates_per_batch=8,
                       network=NetworkConfig(min_std=0.05)),
         trpo=TRPOConfig(max_kl=0.01, discounting=0.95, reward_scaling=5.0),
-        loop=LoopConfig(num_cycles=100, label_budget=400, label_every=5),
+        # Exploration candidates (half the batch branches off with small random actions on each
+        # labelling round) and standardised r_hat inputs. Without them the policy parked the arm
+        # (the early labels are decided by the control cost, the policy calms down and later
+        # segments show no small-cost motion; greedy eval -97.2, tip 0.086 from the target).
+        # With them, seeds 0 and 1 passed the end-to-end target on the CPU (training return
+        # -77.9 and -75 against -83.5; eval -64.7; 2026-12-13, experiments/README.md). Not yet
+        # measured at the accelerator sizes.
+        loop=LoopConfig(num_cycles=100, label_budget=400, label_every=5, explore_fraction=0.5),
+        reward=dataclasses.replace(_REWARD, normalize_inputs=True),
         query=QueryConfig(segment_length=25, num_candidates=64, chunk_size=_CHUNK),
         # 2048 x 50 x 4 = 409,600 env steps a cycle: 60 cycles are 24.6M env steps, past the 21.3M
         # at which true-reward PPO reached -42 on one H100 (benchmarks/README.md).
