@@ -63,40 +63,50 @@ def main() -> None:
           f"corr(r_hat, dist + ctrl) {corr(dist + ctrl):.3f}")
     print(f"  r_hat ~ {coef[0]:.3f} dist + {coef[1]:.3f} ctrl + {coef[2]:.3f}, R^2 {r2:.3f}")
     print(f"  ||tip - target|| in the labels: 5/50/95% {np.percentile(-dist, [5, 50, 95]).round(3)}")
-    err, parked = _best_pose_error(program, state, setup, obs_dim, np)
+    mean_, std_ = np.asarray(state.feature_norm.mean), np.asarray(state.feature_norm.std)
+
+    def run_reward(raw):  # The run's r_hat on raw rows, seen as the loop's reward_view shows them.
+      obs = raw[:, :obs_dim]
+      if setup.reward.normalize_inputs:
+        obs = (obs - mean_) / std_
+      obs[:, list(setup.reward.hidden_obs)] = 0.0
+      x = np.concatenate([obs, raw[:, obs_dim:]], 1).astype(np.float32)
+      return program.reward_model.mean(state.reward.params, jnp.asarray(x))
+
+    err, parked = best_pose_error(run_reward, x.shape[-1] - obs_dim)
     print(f"  r_hat's best arm pose (61x61 joint grid, at rest, zero action) for 200 random "
           f"targets: ||tip - target|| mean {err:.3f} (a tip at the base: {parked:.3f})")
 
 
-def _best_pose_error(program, state, setup, obs_dim, np):
-  """Where r_hat puts the arm: for random targets, the fingertip's distance to the target at
-  the joint-grid pose r_hat rates highest (at rest, zero action). Reacher's geometry: links of
-  0.1 and 0.11 from the base at the origin; elbow limits +-3.0 rad; targets uniform in radius
-  on [0, 0.2] (Brax's ``_random_target``). Small when r_hat encodes -||tip - target||."""
-  import jax.numpy as jnp
+def best_pose_error(reward_fn, act_dim: int) -> tuple[float, float]:
+  """Where a reward puts the arm: for 200 random targets, the fingertip's distance to the target
+  at the joint-grid pose that ``reward_fn`` rates highest (at rest, zero action), and the mean
+  distance of a tip at the base (the targets' mean radius, ~0.1).
+
+  ``reward_fn(x) -> [N]`` takes reacher's raw (observation, action) rows [N, 11 + act_dim]; any
+  input standardisation or hiding is its own. Reacher's geometry: links of 0.1 and 0.11 from
+  the base at the origin; elbow limits +-3.0 rad; targets uniform in radius on [0, 0.2] (Brax's
+  ``_random_target``). Small when the reward encodes -||tip - target||.
+  """
+  import numpy as np
+
   t1, t2 = np.meshgrid(np.linspace(-np.pi, np.pi, 61), np.linspace(-3.0, 3.0, 61), indexing="ij")
   t1, t2 = t1.ravel(), t2.ravel()
   tip = np.stack([0.1 * np.cos(t1) + 0.11 * np.cos(t1 + t2),
                   0.1 * np.sin(t1) + 0.11 * np.sin(t1 + t2)], 1)
   rng = np.random.default_rng(0)
   errs, parked = [], []
-  act_dim = state.labels.seg1.shape[-1] - obs_dim
+  n = len(t1)
   for _ in range(200):
     rad, ang = 0.2 * rng.uniform(), rng.uniform(0, 2 * np.pi)
     target = np.array([rad * np.cos(ang), rad * np.sin(ang)])
-    n = len(t1)
     obs = np.concatenate([np.cos(t1)[:, None], np.cos(t2)[:, None], np.sin(t1)[:, None],
                           np.sin(t2)[:, None], np.broadcast_to(target, (n, 2)), np.zeros((n, 2)),
                           tip - target, np.zeros((n, 1))], 1)
-    if setup.reward.normalize_inputs:
-      obs = (obs - np.asarray(state.feature_norm.mean)) / np.asarray(state.feature_norm.std)
-    obs[:, list(setup.reward.hidden_obs)] = 0.0  # as the loop's reward_view does
     x = np.concatenate([obs, np.zeros((n, act_dim))], 1).astype(np.float32)
-    r = np.asarray(program.reward_model.mean(state.reward.params, jnp.asarray(x)))
-    errs.append(np.linalg.norm(tip[r.argmax()] - target))
+    errs.append(np.linalg.norm(tip[np.asarray(reward_fn(x)).argmax()] - target))
     parked.append(np.linalg.norm(target))
   return float(np.mean(errs)), float(np.mean(parked))
-
 
 if __name__ == "__main__":
   main()

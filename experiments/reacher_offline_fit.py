@@ -9,7 +9,7 @@ r_hat(o, a) for ``--fit-steps`` Adam steps and reports:
 - corr(r_hat, -dist), corr(r_hat, -||a||^2) over every step of the rollout;
 - held-out pair accuracy (2,000 new pairs; with ``--mix``, pairs from the small-action half);
 - the best-pose error: for 200 random targets, the fingertip's distance to the target at the
-  joint-grid pose r_hat rates highest (``probe_reward._best_pose_error``); 0.109 is a tip at
+  joint-grid pose r_hat rates highest (``probe_reward.best_pose_error``); 0.109 is a tip at
   the base, small is a reward that points the arm at the target.
 
 Usage:
@@ -19,7 +19,6 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import types
 
 
 def main() -> None:
@@ -37,9 +36,10 @@ def main() -> None:
   import jax.numpy as jnp
   import numpy as np
 
-  from infomax import RewardConfig, make_env, make_reward_model
+  from infomax import RewardConfig, TeacherConfig, label, make_env, make_reward_model
   from infomax.reward.buffer import add, init_buffer
-  from probe_reward import _best_pose_error
+  from infomax.reward.preference import answer_to_label
+  from probe_reward import best_pose_error
 
   env = make_env("reacher", episode_length=1000, action_repeat=4)
   num_envs, horizon, seg_len = 64, 249, 25     # 249: the episode's last step would reset
@@ -64,31 +64,25 @@ def main() -> None:
     k_env, k_time = jax.random.split(key)
     env_i = jax.random.randint(k_env, (n, 2), low_env, num_envs)
     steps = jax.random.randint(k_time, (n, 2), 0, horizon - seg_len)[..., None] + jnp.arange(seg_len)
-    return xn[steps, env_i[..., None]], rew[steps, env_i[..., None]].sum(-1)   # [n,2,T,D], [n,2]
+    return xn[steps, env_i[..., None]], rew[steps, env_i[..., None]]     # [n,2,T,D], [n,2,T]
 
-  seg, ret = pairs(k_pairs, a.labels, 0)
-  mu = jnp.where((ret[:, 0] > ret[:, 1])[:, None], jnp.array([1.0, 0.0]), jnp.array([0.0, 1.0]))
+  seg, seg_rew = pairs(k_pairs, a.labels, 0)
+  mu, answered = answer_to_label(label(TeacherConfig(), seg_rew, k_pairs).answer)  # the oracle
   model = make_reward_model(RewardConfig(), x.shape[-1])
-  buffer = add(init_buffer(a.labels, seg_len, x.shape[-1]), seg[:, 0], seg[:, 1], mu,
-               jnp.ones(a.labels, bool))
+  buffer = add(init_buffer(a.labels, seg_len, x.shape[-1]), seg[:, 0], seg[:, 1], mu, answered)
   fitted, _ = jax.jit(model.fit, static_argnums=3)(model.init(k_init), buffer, k_fit, a.fit_steps)
 
-  hseg, hret = pairs(k_held, 2000, num_envs // 2 if a.mix else 0)
+  hseg, hrew = pairs(k_held, 2000, num_envs // 2 if a.mix else 0)
+  hret = hrew.sum(-1)
   pred = model.mean(fitted.params, hseg).sum(-1)
   accuracy = float(jnp.mean((pred[:, 0] > pred[:, 1]) == (hret[:, 0] > hret[:, 1])))
   r = np.asarray(model.mean(fitted.params, xn.reshape(-1, x.shape[-1])))
   raw = np.asarray(flat)
   dist = -np.linalg.norm(raw[:, 8:11], axis=1)
   ctrl = -(raw[:, 11:] ** 2).sum(1)
-  # _best_pose_error reads the model through a program, the state's params and feature norm,
-  # and the reward config (normalize_inputs, hidden_obs) of a run; give it this fit's.
-  program = types.SimpleNamespace(reward_model=model)
-  norm = types.SimpleNamespace(mean=np.asarray(mean[:11]), std=np.asarray(std[:11]))
-  st = types.SimpleNamespace(reward=fitted, feature_norm=norm,
-                             labels=types.SimpleNamespace(seg1=seg[:, 0]))
-  setup = types.SimpleNamespace(reward=types.SimpleNamespace(normalize_inputs=a.normalize,
-                                                             hidden_obs=()))
-  err, parked = _best_pose_error(program, st, setup, 11, np)
+  # The grid's observations standardised as the fit's inputs were; its zero actions as they are.
+  err, parked = best_pose_error(lambda rows: model.mean(fitted.params, jnp.concatenate(
+      [(rows[:, :11] - mean[:11]) / std[:11], rows[:, 11:]], 1)), act_dim=2)
   print(f"labels {a.labels}, act scale {a.act_scale}{' (mixed with a tenth)' if a.mix else ''}, "
         f"normalize {a.normalize}: corr(r_hat, -dist) {np.corrcoef(r, dist)[0, 1]:.3f}, "
         f"corr(r_hat, -|a|^2) {np.corrcoef(r, ctrl)[0, 1]:.3f}, held-out accuracy {accuracy:.3f}, "

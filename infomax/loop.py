@@ -242,7 +242,8 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
 
   def reward_view(data, norm: FeatureNorm):
     """The rollout as the reward model sees it: observations standardised by ``norm`` if
-    ``reward_cfg.normalize_inputs``, actions zeroed unless ``reward_cfg.use_action``."""
+    ``reward_cfg.normalize_inputs``, ``reward_cfg.hidden_obs`` entries zeroed, actions zeroed
+    unless ``reward_cfg.use_action``."""
     if reward_cfg.normalize_inputs:
       data = data._replace(obs=(data.obs - norm.mean) / norm.std)
     if reward_cfg.hidden_obs:

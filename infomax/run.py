@@ -627,8 +627,8 @@ def main(argv=None) -> int:
              "eval_return_per_seed": [round(float(x), 3) for x in ev["episode_return"].mean(1)]}
   if setup.loop is not None and setup.loop.explore_fraction > 0:
     # The exploration branch's env steps (LoopConfig.explore_fraction), beside the policy's.
-    rounds = -(-total // setup.loop.label_every)
-    summary["explore_env_steps"] = (rounds * setup.loop.explore_envs(setup.rl.num_envs) *
+    loop = setup.loop
+    summary["explore_env_steps"] = (loop.num_rounds * loop.explore_envs(setup.rl.num_envs) *
                                     setup.rl.unroll_length * setup.env.action_repeat)
   summary.update({f"eval_{k}_mean": float(v.mean()) for k, v in ev.items() if k.startswith("final_")})
   if not args.true_reward:
