@@ -24,6 +24,10 @@ environments on the MJX backend, this measures:
   + PPO on the true reward, our plain RL trainer).
 
 Env steps count physics steps (an agent step with action repeat r is r env steps), as Brax does.
+They are the policy's steps: where the preset has exploration candidates
+(``LoopConfig.explore_fraction``, reacher's default), the branch's extra physics steps on the
+labelling round are work inside the timed call but not counted (the JSON gives them as
+``explore_env_steps_per_call``).
 Timings are steady-state: after compilation and one warm-up call, the median of ``--repeats``
 calls, each ending in ``block_until_ready``.
 
@@ -191,8 +195,14 @@ def _measure_variant(pre, env, rl, variant: str, state0, key, repeats: int) -> d
   keys = jax.random.split(key, (repeats + 1, k))
   t, compile_s, compiled, _ = _steady(program.run, _start(variant, state0), keys, repeats)
   steps = k * rl.num_envs * rl.unroll_length * env.action_repeat
-  return {"sps": steps / t, "ms_per_cycle": 1e3 * t / k, "compile_s": compile_s,
-          "cycles_per_call": k, "call_s": t, **_CPU, "memory": _footprint(compiled)}
+  out = {"sps": steps / t, "ms_per_cycle": 1e3 * t / k, "compile_s": compile_s,
+         "cycles_per_call": k, "call_s": t, **_CPU, "memory": _footprint(compiled)}
+  if variant not in ("rl_trainer", "no_labelling"):
+    # The exploration branch (LoopConfig.explore_fraction) steps the physics on the call's one
+    # labelling round too; those steps are work, not counted in "sps" (the policy's steps).
+    out["explore_env_steps_per_call"] = (pre.loop.explore_envs(rl.num_envs) * rl.unroll_length
+                                         * env.action_repeat)
+  return out
 
 
 def _measure_seeds(pre, env, rl, init, seeds, key, repeats: int) -> dict:
