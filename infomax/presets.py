@@ -104,15 +104,18 @@ _PRESETS = {
         # labelling round) and standardised r_hat inputs. Without them the policy parked the arm
         # (the early labels are decided by the control cost, the policy calms down and later
         # segments show no small-cost motion; greedy eval -97.2, tip 0.086 from the target).
-        # With them, seeds 0 and 1 passed the end-to-end target on the CPU (training return
-        # -77.9 and -75 against -83.5; eval -64.7; 2026-12-13, experiments/README.md). Not yet
-        # measured at the accelerator sizes.
+        # With them, seeds 0 and 1 passed the end-to-end target on the CPU at cycle 70 (training
+        # return -77.9 and -73.1 at cycle 100 against -83.5; eval -64.7 / -55.3), seed 2 did not
+        # (-89.5; eval -62.3) (2026-12-13, experiments/README.md).
         loop=LoopConfig(num_cycles=100, label_budget=400, label_every=5, explore_fraction=0.5),
         reward=dataclasses.replace(_REWARD, normalize_inputs=True),
         query=QueryConfig(segment_length=25, num_candidates=64, chunk_size=_CHUNK),
-        # 2048 x 50 x 4 = 409,600 env steps a cycle: 60 cycles are 24.6M env steps, past the 21.3M
-        # at which true-reward PPO reached -42 on one H100 (benchmarks/README.md).
-        accelerator_num_envs=2048, accelerator_cycles=60,
+        # 2048 x 50 x 4 = 409,600 env steps a cycle. True-reward PPO reached -42 at 21.3M on one
+        # H100, but the preference run with the settings above was still rising at 60 cycles
+        # (24.6M env steps; training return -119.2, eval -108.0), as the CPU runs were at cycle
+        # 60. So 100 cycles (41M env steps), as on the CPU; not yet measured on the GPU
+        # (benchmarks/README.md, end to end).
+        accelerator_num_envs=2048, accelerator_cycles=100,
     ),
     "hopper": Preset(
         env_overrides={"episode_length": 1000, "action_repeat": 1},
