@@ -20,6 +20,11 @@ labels used; plus each process's total wall time and final deterministic evaluat
 
 Usage:
   python benchmarks/end_to_end.py --env reacher --json results.json
+  # or split over two sessions of a time-limited machine, then assembled anywhere:
+  python benchmarks/end_to_end.py --env reacher --only true_reward --out DIR
+  python benchmarks/end_to_end.py --env reacher --only infogain --out DIR
+  python benchmarks/end_to_end.py --env reacher --reuse --out DIR --json results.json
+(the device and jax version are then read from the runs' summary.json).
 """
 
 from __future__ import annotations
@@ -42,8 +47,12 @@ def _rows(path):
 def _run(env, out, extra, reuse=False):
   cmd = [sys.executable, "-m", "infomax.run", "--env", env, "--out", out, "--no-progress", *extra]
   wall = None
+  wall_file = os.path.join(out, "process_wall.json")
   if reuse and os.path.exists(os.path.join(out, "summary.json")):
     print(f"reusing {out}", flush=True)
+    if os.path.exists(wall_file):
+      with open(wall_file) as f:
+        wall = json.load(f)["process_wall_s"]
   else:
     print("$", " ".join(cmd[1:]), flush=True)
     t0 = time.perf_counter()
@@ -51,6 +60,8 @@ def _run(env, out, extra, reuse=False):
     wall = round(time.perf_counter() - t0, 1)
     if proc.returncode:
       raise SystemExit(f"{' '.join(cmd)} exited with {proc.returncode}")
+    with open(wall_file, "w") as f:
+      json.dump({"process_wall_s": wall}, f)
   with open(os.path.join(out, "summary.json")) as f:
     summary = json.load(f)
   return {"process_wall_s": wall, "summary": summary, "rows": _rows(out)}
@@ -67,13 +78,26 @@ def main(argv=None) -> int:
   p.add_argument("--reuse", action="store_true",
                  help="where --out already holds a finished run, read it instead of running again "
                       "(its process wall time is then unknown)")
+  p.add_argument("--only", choices=("true_reward", "infogain"), default=None,
+                 help="run only this one of the two (its folder under --out), then stop; "
+                      "assemble later with --reuse")
   args = p.parse_args(argv)
   extra = args.run_args.split()
 
   import jax
 
+  if args.only:
+    flags = ["--true-reward", *extra] if args.only == "true_reward" else extra
+    done = _run(args.env, os.path.join(args.out, args.only), flags, args.reuse)
+    print(f"{args.only}: process wall {done['process_wall_s']} s, run wall "
+          f"{done['summary']['wall_s']} s; assemble with --reuse --out {args.out}")
+    return 0
   ppo = _run(args.env, os.path.join(args.out, "true_reward"), ["--true-reward", *extra], args.reuse)
   pref = _run(args.env, os.path.join(args.out, "infogain"), extra, args.reuse)
+  devices = {r["summary"].get("device") for r in (ppo, pref)} - {None}
+  if len(devices) > 1:
+    raise SystemExit(f"the two runs ran on different devices ({sorted(devices)}); their wall "
+                     "times do not compare")
   logged = [r for r in ppo["rows"] if r.get("episode_return") is not None]
   r0 = logged[0]["episode_return"]
   r_ppo = sum(r["episode_return"] for r in logged[-3:]) / len(logged[-3:])
@@ -90,8 +114,10 @@ def main(argv=None) -> int:
   reached = {k: first_reaching(t) for k, t in targets.items()}
   result = {
       "env": args.env, "date": datetime.date.today().isoformat(),
-      "device": str(jax.devices()[0]), "device_kind": jax.devices()[0].device_kind,
-      "jax": jax.__version__, "python": platform.python_version(),
+      "device": str(jax.devices()[0]) if not devices else "from the runs' summary.json",
+      "device_kind": devices.pop() if devices else jax.devices()[0].device_kind,
+      "jax": pref["summary"].get("jax", jax.__version__),
+      "python": pref["summary"].get("python", platform.python_version()),
       "first_logged_return": r0, "true_reward_final_return": r_ppo,
       "true_reward_best_return": r_best, "target_return": targets,
       "true_reward": {"process_wall_s": ppo["process_wall_s"],

@@ -31,6 +31,7 @@ import dataclasses
 import json
 import math
 import os
+import platform
 import signal
 import sys
 import time
@@ -623,6 +624,8 @@ def main(argv=None) -> int:
   summary = {"env": args.env, "mode": mode, "algo": args.algo, "seeds": args.seeds,
              "cycles": total, "env_steps": total * setup.steps_per_cycle,
              "wall_s": round(wall, 1),
+             "device": jax.devices()[0].device_kind, "jax": jax.__version__,
+             "python": platform.python_version(),
              "eval_return_mean": float(ev["episode_return"].mean()),
              "eval_return_per_seed": [round(float(x), 3) for x in ev["episode_return"].mean(1)]}
   if setup.loop is not None and setup.loop.explore_fraction > 0:
