@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from infomax.config import QueryConfig
+from infomax.config import QueryConfig, override
 from infomax.envs import make_env, point_nav
 from infomax.labelers import teacher_preset
 from infomax.loop import labels_per_round, make_cycle
@@ -66,7 +66,10 @@ class RunSpec:
   """What one figure run is: an env preset, a query scheme and the knobs the scripts expose.
 
   ``scale`` multiplies the preset's cycles and label budget (so the label schedule keeps its
-  shape); ``num_envs`` / ``candidates`` / ``query`` override the preset when given.
+  shape); ``num_envs`` / ``candidates`` / ``query`` override the preset when given; ``loop`` and
+  ``reward`` are ``"FIELD=VALUE"`` overrides of its ``LoopConfig`` / ``RewardConfig`` (dotted
+  fields and values as ``infomax.config.override`` reads them, e.g. ``explore_fraction=0.5``),
+  applied after the scaling.
   """
 
   env: str
@@ -77,6 +80,25 @@ class RunSpec:
   eval_points: int = 12
   query: dict = dataclasses.field(default_factory=dict)
   backend: str = "mjx"
+  loop: tuple[str, ...] = ()
+  reward: tuple[str, ...] = ()
+
+
+def apply_overrides(cfg, items, flag: str):
+  """``cfg`` with each ``"FIELD=VALUE"`` of ``items`` applied (``infomax.config.override``).
+
+  Raises:
+    SystemExit: naming the item, for a malformed one, an unknown field or a bad value.
+  """
+  for item in items:
+    field, sep, value = item.partition("=")
+    if not sep or not field:
+      raise SystemExit(f"{flag} {item!r}: expected FIELD=VALUE (a {type(cfg).__name__} field)")
+    try:
+      cfg = override(cfg, field, value)
+    except ValueError as e:
+      raise SystemExit(f"{flag} {item!r}: {e}") from None
+  return cfg
 
 
 class Built:
@@ -103,12 +125,13 @@ class Built:
     self.chunk, self.cycles = chunk, cycles
     self.rl = dataclasses.replace(rl, num_iterations=cycles)
     self.steps_per_cycle = self.rl.env_steps_per_iteration * self.env.action_repeat
-    self.loop = dataclasses.replace(
+    self.loop = apply_overrides(dataclasses.replace(
         pre.loop, num_cycles=cycles,
-        label_budget=max(1, int(round(pre.loop.label_budget * spec.scale))))
+        label_budget=max(1, int(round(pre.loop.label_budget * spec.scale)))), spec.loop, "--loop")
     self.per_round = labels_per_round(self.loop)
-    model = "ensemble" if spec.scheme == "ensemble" else pre.reward.model
-    self.reward = dataclasses.replace(pre.reward, model=model)
+    reward = apply_overrides(pre.reward, spec.reward, "--reward")
+    model = "ensemble" if spec.scheme == "ensemble" else reward.model
+    self.reward = dataclasses.replace(reward, model=model)
     q = dict(scheme=spec.scheme, top_t=int(self.per_round.max()))
     if spec.candidates:
       q["num_candidates"] = spec.candidates

@@ -67,6 +67,11 @@ def build_parser() -> argparse.ArgumentParser:
   a("--candidates", type=int, default=None, help="segments per round (default: the preset's)")
   a("--query", nargs="*", default=[], metavar="KEY=VALUE",
     help="QueryConfig overrides for every scheme, e.g. chunk_size=1 (fastest on a CPU)")
+  a("--loop", nargs="*", default=[], metavar="FIELD=VALUE",
+    help="LoopConfig overrides for every run, e.g. explore_fraction=0.5 explore_scale=1.0 "
+         "(after --scale; dotted fields as the CLI's --set)")
+  a("--reward", nargs="*", default=[], metavar="FIELD=VALUE",
+    help="RewardConfig overrides for every loop run, e.g. normalize_inputs=true kl_weight=0.1")
   a("--eval-envs", type=int, default=16, help="episodes per evaluation (default: %(default)s)")
   a("--eval-points", type=int, default=12,
     help="evaluations per run, about (default: %(default)s)")
@@ -249,8 +254,9 @@ def run_jobs(args, results: dict, path: str) -> None:
                       ("--tag", args.tag)):
     if value is not None:
       passthrough += [flag, str(value)]
-  if args.query:
-    passthrough += ["--query", *args.query]
+  for flag, items in (("--query", args.query), ("--loop", args.loop), ("--reward", args.reward)):
+    if items:
+      passthrough += [flag, *items]
   jobs = []
   # The slow physics first, so that the long runs start early.
   for env in sorted(args.envs, key=lambda e: e == "point_nav"):
@@ -327,7 +333,8 @@ def main(argv=None) -> int:
       name = f"{name}@{args.tag}" if args.tag and not true_reward else name
       spec = common.RunSpec(env=env, scheme=scheme, scale=args.scale, num_envs=args.num_envs,
                             candidates=args.candidates, eval_points=args.eval_points,
-                            query=query, backend=args.backend)
+                            query=query, backend=args.backend, loop=tuple(args.loop),
+                            reward=tuple(args.reward))
       built = common.Built(spec, true_reward=true_reward)
       record = json.loads(json.dumps(built.record(), default=float))
       old = env_res.get("ppo") if true_reward else env_res["schemes"].get(name)
