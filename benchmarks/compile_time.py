@@ -28,32 +28,20 @@ import time
 
 import jax
 
-from infomax.envs import make_env
-from infomax.labelers import teacher_preset
-from infomax.loop import labels_per_round, make_cycle
-from infomax.presets import preset
-from infomax.rl import make_optimizer
+# The cycle exactly as cycle_throughput.py builds it (benchmarks/ is on sys.path as a script).
+from cycle_throughput import _configs, _make  # noqa: E402
+
+from infomax.presets import preset  # noqa: E402
 
 ENVS = ("point_nav", "pendulum", "reacher", "hopper")
 
 
-def _program(name: str, num_envs: int, backend: str, explore: bool):
-  pre = preset(name)
-  overrides = dict(pre.env_overrides)
-  if name != "point_nav":
-    overrides["backend"] = backend
-  env = make_env(name, **overrides)
-  rl = dataclasses.replace(pre.rl, num_envs=num_envs)
-  loop = pre.loop if explore else dataclasses.replace(pre.loop, explore_fraction=0.0)
-  query = dataclasses.replace(pre.query, top_t=int(labels_per_round(loop).max()))
-  program = make_cycle(env, rl, make_optimizer(env, rl, pre.ppo), loop, pre.reward, query,
-                       teacher_preset("oracle"))
-  return program, loop
-
-
 def measure(name: str, num_envs: int, backend: str = "mjx", explore: bool = True) -> dict:
   """CPU and wall seconds of ``jit(run).lower(...)`` and ``.compile()`` for one env's cycle."""
-  program, loop = _program(name, num_envs, backend, explore)
+  pre, env, rl = _configs(name, num_envs, backend)
+  if not explore:
+    pre = dataclasses.replace(pre, loop=dataclasses.replace(pre.loop, explore_fraction=0.0))
+  loop, program = pre.loop, _make(pre, env, rl, "cycle")
   state = jax.jit(program.init)(jax.random.PRNGKey(0))
   keys = jax.random.split(jax.random.PRNGKey(1), loop.label_every)
   c0, t0 = time.process_time(), time.perf_counter()

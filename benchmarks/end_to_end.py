@@ -98,6 +98,7 @@ def main(argv=None) -> int:
   if len(devices) > 1:
     raise SystemExit(f"the two runs ran on different devices ({sorted(devices)}); their wall "
                      "times do not compare")
+  device_kind = next(iter(devices)) if devices else jax.devices()[0].device_kind
   logged = [r for r in ppo["rows"] if r.get("episode_return") is not None]
   r0 = logged[0]["episode_return"]
   r_ppo = sum(r["episode_return"] for r in logged[-3:]) / len(logged[-3:])
@@ -115,7 +116,7 @@ def main(argv=None) -> int:
   result = {
       "env": args.env, "date": datetime.date.today().isoformat(),
       "device": str(jax.devices()[0]) if not devices else "from the runs' summary.json",
-      "device_kind": devices.pop() if devices else jax.devices()[0].device_kind,
+      "device_kind": device_kind,
       "jax": pref["summary"].get("jax", jax.__version__),
       "python": pref["summary"].get("python", platform.python_version()),
       "first_logged_return": r0, "true_reward_final_return": r_ppo,
