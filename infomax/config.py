@@ -314,7 +314,9 @@ class QueryConfig:
 
   scheme: str = "infogain"
   """infogain (expected one-step KL of the posterior, the method), bald (exact mutual
-  information I(mu; theta)), random (uniform) or ensemble (disagreement of an ensemble)."""
+  information I(mu; theta); with ``RewardConfig.model="ensemble"`` over the members as
+  particles, the exact expected information gain of that posterior), random (uniform) or
+  ensemble (disagreement of an ensemble)."""
   estimator: str = "second_order"
   """infogain: second_order (VIME's step lambda H^-1 g, KL ~ 1/2 lambda^2 g^T H^-1 g) or exact
   (a plain gradient step lambda g, then the closed-form KL)."""

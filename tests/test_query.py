@@ -11,8 +11,8 @@ from jax.flatten_util import ravel_pytree
 
 from infomax.config import QueryConfig, RewardConfig
 from infomax.envs.point_nav import PointNav
-from infomax.query import (bald, bald_segments, cut_segments, ensemble_disagreement,
-                           ensemble_disagreement_segments, fit_label_model, fit_log_tie,
+from infomax.query import (bald, bald_members, bald_members_segments, bald_segments, cut_segments,
+                           ensemble_disagreement, ensemble_disagreement_segments, fit_label_model, fit_log_tie,
                            gather_pairs, gradient_step_kl, info_gain, info_gain_reference,
                            info_gain_segments, info_gain_terms, info_gain_terms_from_noise,
                            info_gain_terms_segments, kl_hessian_diag, label_outcomes,
@@ -465,6 +465,48 @@ def test_ensemble_disagreement_known_answer():
   np.testing.assert_allclose(ensemble_disagreement(same, pair), [0.0], atol=1e-12)
 
 
+def _particle_update_info_gain(d, log_tie):
+  """Slow reference: E_mu KL(w'(mu) || w) for equally weighted members with return differences d
+  [K], w'_k(mu) = p(mu | d_k) / sum_j p(mu | d_j), written out over outcomes and members."""
+  p = np.exp(np.asarray(outcome_log_probs(jnp.asarray(d), jnp.float32(log_tie)), np.float64))
+  k = len(d)
+  total = 0.0
+  for mu in range(3):
+    p_mu = p[:, mu].mean()
+    w_new = p[:, mu] / (k * p_mu)
+    total += p_mu * sum(w * math.log(w * k) for w in w_new if w > 0)
+  return total
+
+
+def test_bald_members_is_the_expected_information_gain_of_the_particle_posterior():
+  # Known answer, by hand: members with d = (0, log 3) and no ties have P(left) = (1/2, 3/4).
+  # p(left) = 5/8 moves the weights to (2/5, 3/5), KL = 0.4 ln 0.8 + 0.6 ln 1.2 = 0.020136;
+  # p(right) = 3/8 to (2/3, 1/3), KL = 2/3 ln 4/3 + 1/3 ln 2/3 = 0.056633; the expectation is
+  # 5/8 0.020136 + 3/8 0.056633 = 0.033822 = H(5/8) - (H(1/2) + H(3/4)) / 2.
+  members = (Dense(kernel=jnp.ones((2, 1, 1)), bias=jnp.zeros((2, 1))),
+             Dense(kernel=jnp.array([0.0, math.log(3)]).reshape(2, 1, 1), bias=jnp.zeros((2, 1))))
+  pair = jnp.array([[[[1.0]], [[0.0]]]])
+  np.testing.assert_allclose(bald_members(members, pair, jnp.float32(-30.0)), [0.033822],
+                             rtol=1e-4)
+  # Against the slow reference, with ties, for K = 5 members of a random network.
+  k_q, k_data, k_m = jax.random.split(jax.random.PRNGKey(50), 3)
+  (segments, index), q = _segments_and_index(k_data), _posterior(k_q, std=1.0)
+  members = perturb(q, posterior_noise(q, k_m, 5))
+  pairs = gather_pairs(segments, index)
+  for psi in (-2.0, 0.5):
+    mi = np.asarray(bald_members(members, pairs, jnp.float32(psi), chunk_size=4))
+    diffs = np.asarray(return_differences(members, pairs))  # [K, N]
+    ref = [_particle_update_info_gain(diffs[:, n], psi) for n in range(pairs.shape[0])]
+    np.testing.assert_allclose(mi, ref, rtol=1e-4, atol=1e-7)
+    assert mi.max() > 0.05 and np.all(mi <= math.log(3) + 1e-6)
+    np.testing.assert_allclose(
+        bald_members_segments(members, segments, index, jnp.float32(psi), chunk_size=4), mi,
+        rtol=1e-5, atol=1e-7)
+  # Identical members: nothing to learn about which one is right.
+  same = jax.tree.map(lambda x: jnp.broadcast_to(x[0], x.shape), members)
+  np.testing.assert_allclose(bald_members(same, pairs, jnp.float32(0.0)), 0.0, atol=1e-6)
+
+
 def test_random_scores():
   a = random_scores(jax.random.PRNGKey(0), 1000)
   np.testing.assert_array_equal(a, random_scores(jax.random.PRNGKey(0), 1000))
@@ -613,7 +655,8 @@ PROPOSE = jax.jit(make_query_selector(QueryConfig(**SELECTOR_CFG), RewardConfig(
 
 
 @pytest.mark.parametrize("scheme,model", [("infogain", "bnn"), ("bald", "bnn"),
-                                          ("random", "mlp"), ("ensemble", "ensemble")])
+                                          ("bald", "ensemble"), ("random", "mlp"),
+                                          ("ensemble", "ensemble")])
 def test_query_selector_round(scheme, model):
   cfg = QueryConfig(scheme=scheme, **SELECTOR_CFG)
   reward_cfg = RewardConfig(model=model, hidden=(8,), ensemble_size=3)

@@ -9,7 +9,9 @@
   estimator each pair's KL is then an S x S quadratic form in one Gram matrix of all m S
   gradients (``method="gram"``).
 - ``bald``: the exact mutual information I(mu; theta) from posterior samples
-  (``bald_segments``: from the segments' returns).
+  (``bald_segments``: from the segments' returns); ``bald_members``: the same with an
+  ensemble's members as equally weighted particles, where it is exactly the expected KL of the
+  Bayesian update of their weights.
 - ``baselines``: uniform random and ensemble disagreement (Christiano et al. 2017;
   ``ensemble_disagreement_segments``: from the segments' returns).
 - ``label_model``: the three-outcome label model p_psi(mu | sigma^1, sigma^2), Davidson ties on
@@ -26,7 +28,8 @@ information gain [m, S, |theta|] gradients and their [m S, m S] Gram matrix, set
 ``QuerySelector.select`` uses the segment scorers.
 """
 
-from infomax.query.bald import bald, bald_segments, mutual_information
+from infomax.query.bald import (bald, bald_members, bald_members_segments, bald_segments,
+                                mutual_information)
 from infomax.query.baselines import (ensemble_disagreement, ensemble_disagreement_segments,
                                      random_scores)
 from infomax.query.candidates import (Segments, cut_segments, gather_pairs, num_all_pairs,
@@ -47,7 +50,8 @@ from infomax.query.selector import Candidates, Query, QuerySelector, make_query_
 
 __all__ = [
     "Candidates", "InfoGainTerms", "LEFT_OUTCOME", "LabelModel", "NUM_OUTCOMES", "Query",
-    "QuerySelector", "RIGHT_OUTCOME", "Segments", "TIE_OUTCOME", "bald", "bald_segments",
+    "QuerySelector", "RIGHT_OUTCOME", "Segments", "TIE_OUTCOME", "bald", "bald_members",
+    "bald_members_segments", "bald_segments",
     "cut_segments", "ensemble_disagreement", "ensemble_disagreement_segments",
     "fit_label_model", "fit_log_tie", "gather_pairs", "gradient_step_kl", "index_difference",
     "info_gain", "info_gain_reference", "info_gain_segments", "info_gain_terms",

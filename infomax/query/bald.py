@@ -11,6 +11,17 @@ three-way distribution is at most log 3).
 
 When the N candidates are pairs of m segments, ``bald_segments`` runs the forward passes once
 per segment: R [m, S] (``label_model.segment_returns``), then d_s = R[i, s] - R[j, s] per pair.
+
+``bald_members`` / ``bald_members_segments`` take the posterior to be a set of K particles, the
+members of a bootstrap ensemble, with equal weights w_k = 1/K. A label mu then moves the weights
+to w'_k(mu) = p(mu | theta_k) / sum_j p(mu | theta_j), and the expected information gain of the
+label is exactly the same mutual information over the members:
+
+    E_{mu ~ p(mu)} KL(w'(mu) || w) = H[(1/K) sum_k p(mu | theta_k)] - (1/K) sum_k H[p(mu | theta_k)],
+
+p(mu) = (1/K) sum_k p(mu | theta_k): the seed's information gain, computed on a posterior whose
+spread is data-localised (the ensemble's; the mean-field posterior's is not, see
+``experiments/README.md``), with an exact Bayesian update instead of one gradient step.
 """
 
 from __future__ import annotations
@@ -22,7 +33,7 @@ from infomax.query._batching import map_pairs
 from infomax.query.label_model import (index_difference, outcome_log_probs, return_differences,
                                        segment_returns)
 from infomax.query.posterior import perturb, posterior_noise
-from infomax.reward import bnn
+from infomax.reward import bnn, networks
 from infomax.types import PRNGKey
 
 
@@ -94,6 +105,48 @@ def bald_segments(q: bnn.MeanField, segments: jax.Array, index: jax.Array, key: 
   """
   returns = segment_returns(perturb(q, posterior_noise(q, key, num_samples)), segments,
                             chunk_size)                               # [m, S]
+
+  def score(ij):
+    return mutual_information(outcome_log_probs(index_difference(returns, ij), log_tie))
+
+  return map_pairs(score, index, chunk_size)
+
+
+def bald_members(members: networks.Params, pairs: jax.Array, log_tie: jax.Array, *,
+                 chunk_size: int = 1024) -> jax.Array:
+  """BALD scores of N candidate pairs with the K ensemble members as equally weighted
+  particles of the posterior: the expected information gain E_mu KL(w'(mu) || w), nats, [N].
+
+  Args:
+    members: ensemble parameters, every leaf [K, ...] (``reward.init_ensemble``).
+    pairs: candidate pairs [N, 2, T, D].
+    log_tie: psi of the label model, scalar.
+    chunk_size: pairs per chunk, static.
+
+  Returns:
+    Mutual information between the label and the member, [N], in [0, log min(3, K)].
+  """
+
+  def score(pair):
+    return mutual_information(outcome_log_probs(return_differences(members, pair), log_tie))
+
+  return map_pairs(score, pairs, chunk_size)
+
+
+def bald_members_segments(members: networks.Params, segments: jax.Array, index: jax.Array,
+                          log_tie: jax.Array, *, chunk_size: int = 1024) -> jax.Array:
+  """``bald_members`` of the pairs ``segments[index]``, from each segment's returns, nats, [N].
+
+  Equal to ``bald_members(members, segments[index], ...)`` up to float rounding.
+
+  Args:
+    members: ensemble parameters, every leaf [K, ...].
+    segments: the candidate segments [m, T, D].
+    index: the pairs as segment indices [N, 2] int32.
+    log_tie: psi of the label model, scalar.
+    chunk_size: segments, then pairs, per chunk, static.
+  """
+  returns = segment_returns(members, segments, chunk_size)  # [m, K]
 
   def score(ij):
     return mutual_information(outcome_log_probs(index_difference(returns, ij), log_tie))

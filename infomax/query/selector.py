@@ -19,15 +19,15 @@ import jax.numpy as jnp
 from infomax.config import QueryConfig, RewardConfig
 from infomax.query import candidates as cand
 from infomax.query import label_model as lm
-from infomax.query.bald import bald, bald_segments
+from infomax.query.bald import bald, bald_members, bald_members_segments, bald_segments
 from infomax.query.baselines import (ensemble_disagreement, ensemble_disagreement_segments,
                                      random_scores)
 from infomax.query.info_gain import info_gain, info_gain_segments
 from infomax.reward.buffer import LabelBuffer
 from infomax.types import PRNGKey, Transition
 
-_SCHEME_MODELS = {"infogain": ("bnn",), "bald": ("bnn",), "ensemble": ("ensemble",),
-                  "random": ("bnn", "mlp", "ensemble")}
+_SCHEME_MODELS = {"infogain": ("bnn",), "bald": ("bnn", "ensemble"),
+                  "ensemble": ("ensemble",), "random": ("bnn", "mlp", "ensemble")}
 
 
 class Candidates(NamedTuple):
@@ -95,8 +95,8 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
   """Builds the query scheme ``cfg.scheme`` for a reward model ``reward_cfg.model``.
 
   Raises:
-    ValueError: if the scheme needs another reward model (infogain and bald: bnn; ensemble:
-      ensemble; random: any).
+    ValueError: if the scheme needs another reward model (infogain: bnn; bald: bnn, or the
+      ensemble's members as particles, ``bald.bald_members``; ensemble: ensemble; random: any).
   """
   allowed = _SCHEME_MODELS[cfg.scheme]
   if reward_cfg.model not in allowed:
@@ -125,6 +125,8 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
       return info_gain(params, pairs, key, label_model.log_tie, num_samples=cfg.num_samples,
                        step_size=cfg.step_size, estimator=cfg.estimator,
                        chunk_size=cfg.chunk_size)
+    if cfg.scheme == "bald" and reward_cfg.model == "ensemble":
+      return bald_members(params, pairs, label_model.log_tie, chunk_size=cfg.chunk_size)
     if cfg.scheme == "bald":
       return bald(params, pairs, key, label_model.log_tie, num_samples=cfg.num_samples,
                   chunk_size=cfg.chunk_size)
@@ -138,6 +140,9 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
                                 num_samples=cfg.num_samples, step_size=cfg.step_size,
                                 estimator=cfg.estimator, chunk_size=cfg.chunk_size,
                                 method=cfg.segment_method)
+    if cfg.scheme == "bald" and reward_cfg.model == "ensemble":
+      return bald_members_segments(params, segments, index, label_model.log_tie,
+                                   chunk_size=cfg.chunk_size)
     if cfg.scheme == "bald":
       return bald_segments(params, segments, index, key, label_model.log_tie,
                            num_samples=cfg.num_samples, chunk_size=cfg.chunk_size)
