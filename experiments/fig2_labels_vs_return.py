@@ -100,6 +100,24 @@ def _fmt(v):
   return "-" if v is None else f"{v}"
 
 
+def _goal_pairs(runs: dict) -> list[tuple[str, str]]:
+  """(information-gain run, its random baseline) pairs of the goal checks.
+
+  Every infogain run (tagged variants included) against plain random; and a tagged infogain or
+  BALD run, e.g. ``bald@ens`` (BALD over the ensemble's members, the exact expected information
+  gain of that particle posterior), against random with the same tag where there is one, so that
+  both use the same reward model.
+  """
+  pairs = []
+  for name in runs:
+    base, _, tag = name.partition("@")
+    if tag and base in ("infogain", "bald") and f"random@{tag}" in runs:
+      pairs.append((name, f"random@{tag}"))
+    elif base == "infogain" and "random" in runs:
+      pairs.append((name, "random"))
+  return pairs
+
+
 def env_summary(env_res: dict) -> dict:
   """Normalisation, labels to 50/90 %, and the goal checks of one env's results."""
   runs = env_res.get("schemes", {})
@@ -121,8 +139,8 @@ def env_summary(env_res: dict) -> dict:
       row["labels_90"] = common.labels_to_reach(r["labels"], norm, 0.9)
     out["schemes"][name] = row
   out["goal"] = {}
-  for name in [k for k in runs if k.split("@")[0] == "infogain"] if "random" in runs else []:
-    ig, rnd = np.asarray(runs[name]["returns"]), np.asarray(runs["random"]["returns"])
+  for name, baseline in _goal_pairs(runs):
+    ig, rnd = np.asarray(runs[name]["returns"]), np.asarray(runs[baseline]["returns"])
     if ig.shape[1] != rnd.shape[1]:
       continue
     d, dlo, dhi = common.welch_diff(ig, rnd)
@@ -135,7 +153,7 @@ def env_summary(env_res: dict) -> dict:
         "ig_mean_ge_random": int(sum(d[i] >= 0 for i in budgets)),
         "ig_significantly_worse": int(sum(dhi[i] < 0 for i in budgets)),
         "ig_significantly_better": int(sum(dlo[i] > 0 for i in budgets)),
-        "labels_ig_to_random_final": need, "random_budget": labels[-1],
+        "baseline": baseline, "labels_ig_to_random_final": need, "random_budget": labels[-1],
         "half_budget_holds": need is not None and need <= labels[-1] / 2,
         "diff": d.tolist(), "diff_lo": dlo.tolist(), "diff_hi": dhi.tolist()}
   return out
@@ -163,13 +181,15 @@ def table_markdown(results: dict) -> str:
                    f"{_fmt(row.get('labels_50'))} | {_fmt(row.get('labels_90'))} |")
     lines.append(f"| {env} | (initial policy) | | 0 | {s['r_init']:.2f} | 0 | | |")
     for name, g in s["goal"].items():
-      goals.append(f"| {env} | {name} | {g['ig_mean_ge_random']}/{g['budgets']} | "
+      goals.append(f"| {env} | {name} vs {g.get('baseline', 'random')} | "
+                   f"{g['ig_mean_ge_random']}/{g['budgets']} | "
                    f"{g['ig_significantly_worse']} | {g['ig_significantly_better']} | "
                    f"{_fmt(g['labels_ig_to_random_final'])} of {g['random_budget']} | "
                    f"{'yes' if g['half_budget_holds'] else 'no'} |")
   if goals:
-    lines += ["", "Goal checks, infogain against random at each checkpoint after the first label "
-              "(Welch 95% interval of the difference of means):", "",
+    lines += ["", "Goal checks, information gain against random (with the same reward model) at "
+              "each checkpoint after the first label (Welch 95% interval of the difference of "
+              "means):", "",
               "| env | variant | budgets with IG mean >= random | IG significantly worse | IG "
               "significantly better | labels IG needs for random's final return | <= half of "
               "random's? |", "|---|---|---|---|---|---|---|"] + goals
