@@ -28,7 +28,7 @@ from infomax.presets import preset
 from infomax.rl import evaluate, make_optimizer, make_trainer
 
 ENVS = ("point_nav", "reacher", "pendulum", "hopper")
-SCHEMES = ("infogain", "bald", "random", "ensemble")
+SCHEMES = ("infogain", "bald", "epig", "random", "ensemble")
 
 
 def log(*parts: Any) -> None:

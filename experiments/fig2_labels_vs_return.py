@@ -106,14 +106,17 @@ def _goal_pairs(runs: dict) -> list[tuple[str, str]]:
   Every infogain run (tagged variants included) against plain random; and a tagged infogain or
   BALD run, e.g. ``bald@ens`` (BALD over the ensemble's members, the exact expected information
   gain of that particle posterior), against random with the same tag where there is one, so that
-  both use the same reward model.
+  both use the same reward model. A tag ``MODEL+VARIANT`` (``bald@ens+div``: a query-side
+  variant on that model) is compared against ``random@MODEL``.
   """
   pairs = []
   for name in runs:
     base, _, tag = name.partition("@")
-    if tag and base in ("infogain", "bald") and f"random@{tag}" in runs:
-      pairs.append((name, f"random@{tag}"))
-    elif base == "infogain" and "random" in runs:
+    same = [f"random@{t}" for t in dict.fromkeys((tag, tag.split("+")[0])) if t]
+    same = [r for r in same if r in runs]
+    if base in ("infogain", "bald", "epig") and same:
+      pairs.append((name, same[0]))
+    elif base in ("infogain", "epig") and "random" in runs:
       pairs.append((name, "random"))
   return pairs
 
@@ -196,7 +199,7 @@ def table_markdown(results: dict) -> str:
   return "\n".join(lines) + "\n"
 
 
-_COLORS = {"infogain": "C0", "bald": "C1", "random": "C2", "ensemble": "C3"}
+_COLORS = {"infogain": "C0", "bald": "C1", "random": "C2", "ensemble": "C3", "epig": "C4"}
 
 
 def plot(results: dict, path: str) -> bool:

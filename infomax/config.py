@@ -301,7 +301,7 @@ class RewardConfig:
 # ---------------------------------------------------------------------------------------------
 # Query selection (infomax.query)
 
-QUERY_SCHEMES = ("infogain", "bald", "random", "ensemble")
+QUERY_SCHEMES = ("infogain", "bald", "epig", "random", "ensemble")
 IG_ESTIMATORS = ("second_order", "exact")
 IG_SEGMENT_METHODS = ("gram", "gather")
 MAX_QUERY_SEGMENTS = 46340
@@ -315,8 +315,9 @@ class QueryConfig:
   scheme: str = "infogain"
   """infogain (expected one-step KL of the posterior, the method), bald (exact mutual
   information I(mu; theta); with ``RewardConfig.model="ensemble"`` over the members as
-  particles, the exact expected information gain of that posterior), random (uniform) or
-  ensemble (disagreement of an ensemble)."""
+  particles, the exact expected information gain of that posterior), epig (the information a
+  label gives about the labels of ``num_targets`` random candidate pairs, ``query.epig``; BNN
+  samples or ensemble members), random (uniform) or ensemble (disagreement of an ensemble)."""
   estimator: str = "second_order"
   """infogain: second_order (VIME's step lambda H^-1 g, KL ~ 1/2 lambda^2 g^T H^-1 g) or exact
   (a plain gradient step lambda g, then the closed-form KL)."""
@@ -334,7 +335,9 @@ class QueryConfig:
   moves mu by lambda g, so lambda has units of a variance; use about sigma^2 (e.g. 1e-4 for
   sigma = 0.01) for a KL of the second-order estimator's scale."""
   num_samples: int = 8
-  """infogain / bald: posterior samples S, shared by every pair and outcome."""
+  """infogain / bald / epig: posterior samples S, shared by every pair and outcome."""
+  num_targets: int = 256
+  """epig: target pairs M, drawn each round from the candidate pairs (at most all of them)."""
   chunk_size: int = 1024
   """Pairs (and candidate segments) scored at once; infogain holds chunk_size * S * |theta|
   gradient entries per chunk, besides the m * S * |theta| per-segment gradients of all m
@@ -374,7 +377,7 @@ class QueryConfig:
     _check(self.segment_method in IG_SEGMENT_METHODS, "segment_method", self.segment_method,
            ", ".join(IG_SEGMENT_METHODS))
     _positive(self, "step_size", "num_samples", "chunk_size", "segment_length", "top_t",
-              "tie_fit_steps")
+              "tie_fit_steps", "num_targets")
     _check(2 <= self.num_candidates <= MAX_QUERY_SEGMENTS, "num_candidates",
            self.num_candidates, f"an integer, 2 <= value <= {MAX_QUERY_SEGMENTS}")
     _check(self.candidate_envs is None or self.candidate_envs >= 1, "candidate_envs",

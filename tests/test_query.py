@@ -12,7 +12,8 @@ from jax.flatten_util import ravel_pytree
 from infomax.config import QueryConfig, RewardConfig
 from infomax.envs.point_nav import PointNav
 from infomax.query import (bald, bald_members, bald_members_segments, bald_segments, cut_segments,
-                           ensemble_disagreement, ensemble_disagreement_segments, fit_label_model, fit_log_tie,
+                           ensemble_disagreement, ensemble_disagreement_segments, epig,
+                           epig_segments, fit_label_model, fit_log_tie,
                            gather_pairs, gradient_step_kl, info_gain, info_gain_reference,
                            info_gain_segments, info_gain_terms, info_gain_terms_from_noise,
                            info_gain_terms_segments, kl_hessian_diag, label_outcomes,
@@ -507,6 +508,43 @@ def test_bald_members_is_the_expected_information_gain_of_the_particle_posterior
   np.testing.assert_allclose(bald_members(same, pairs, jnp.float32(0.0)), 0.0, atol=1e-6)
 
 
+EPIG = jax.jit(epig, static_argnames=("num_targets", "chunk_size"))
+SEG_EPIG = jax.jit(epig_segments, static_argnames=("num_targets", "chunk_size"))
+
+
+def test_epig_known_answer():
+  # Members with d = (0, log 3) and no ties: P(left) = (1/2, 3/4). With the pair as its own
+  # target, p(mu, mu*) = 1/2 (p_1(mu) p_1(mu*) + p_2(mu) p_2(mu*)): LL 0.40625, LR = RL 0.21875,
+  # RR 0.15625, against the product of the marginals (5/8, 3/8): 0.390625, 0.234375, 0.140625.
+  # I = 0.40625 ln(0.40625/0.390625) + 2 0.21875 ln(0.21875/0.234375)
+  #     + 0.15625 ln(0.15625/0.140625) = 0.0022116.
+  members = (Dense(kernel=jnp.ones((2, 1, 1)), bias=jnp.zeros((2, 1))),
+             Dense(kernel=jnp.array([0.0, math.log(3)]).reshape(2, 1, 1), bias=jnp.zeros((2, 1))))
+  pair = jnp.array([[[[1.0]], [[0.0]]]])
+  np.testing.assert_allclose(EPIG(members, pair, jax.random.PRNGKey(0), jnp.float32(-30.0),
+                                  num_targets=4), [0.0022116], rtol=1e-4)
+
+
+def test_epig_from_segments_equals_pairs_and_is_bounded_by_bald():
+  sizes = []
+  for seed in range(2):
+    k_q, k_data, k_m, k_t = jax.random.split(jax.random.PRNGKey(60 + seed), 4)
+    (segments, index), q = _segments_and_index(k_data), _posterior(k_q, std=1.0)
+    members = perturb(q, posterior_noise(q, k_m, 6))
+    pairs = gather_pairs(segments, index)
+    psi = jnp.float32(-1.0)
+    scores = np.asarray(SEG_EPIG(members, segments, index, k_t, psi, num_targets=4,
+                                 chunk_size=4))
+    np.testing.assert_allclose(scores, EPIG(members, pairs, k_t, psi, num_targets=4,
+                                            chunk_size=4), rtol=1e-5, atol=1e-8)
+    # Data processing: the label tells no more about the targets' labels than about theta.
+    mi = np.asarray(bald_members(members, pairs, psi))
+    assert np.all(scores >= -1e-7) and np.all(scores <= mi + 1e-6), (scores, mi)
+    assert scores.max() > 1e-3
+    sizes.append(SEG_EPIG._cache_size())
+  assert sizes[0] == sizes[1]
+
+
 def test_random_scores():
   a = random_scores(jax.random.PRNGKey(0), 1000)
   np.testing.assert_array_equal(a, random_scores(jax.random.PRNGKey(0), 1000))
@@ -655,7 +693,8 @@ PROPOSE = jax.jit(make_query_selector(QueryConfig(**SELECTOR_CFG), RewardConfig(
 
 
 @pytest.mark.parametrize("scheme,model", [("infogain", "bnn"), ("bald", "bnn"),
-                                          ("bald", "ensemble"), ("random", "mlp"),
+                                          ("bald", "ensemble"), ("epig", "bnn"),
+                                          ("epig", "ensemble"), ("random", "mlp"),
                                           ("ensemble", "ensemble")])
 def test_query_selector_round(scheme, model):
   cfg = QueryConfig(scheme=scheme, **SELECTOR_CFG)
@@ -677,7 +716,9 @@ def test_query_selector_round(scheme, model):
   # select scores the pairs from the shared segments: the scores and the selection of ``score``
   # on the gathered pairs.
   scores = jax.jit(selector.score)(params, label_model, gather_pairs(seg, candidates.pairs), k_sel)
-  assert _rel_err(query.score, scores[query.index]) < 1e-5
+  # EPIG is a covariance of the samples' probabilities: of a fresh model, whose samples nearly
+  # agree, it is ~1e-8 and carries float32 rounding of the return differences at ~1e-4 of it.
+  assert _rel_err(query.score, scores[query.index]) < (1e-3 if scheme == "epig" else 1e-5)
   np.testing.assert_array_equal(query.index, select_top(scores, candidates.pairs, 3)[0])
   assert bool(query.valid.all())
   assert len({tuple(sorted(p)) for p in np.asarray(query.pairs)}) == 3

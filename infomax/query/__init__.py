@@ -12,6 +12,8 @@
   (``bald_segments``: from the segments' returns); ``bald_members``: the same with an
   ensemble's members as equally weighted particles, where it is exactly the expected KL of the
   Bayesian update of their weights.
+- ``epig``: the expected predictive information gain, what a label tells about the labels of
+  target pairs drawn from the round's candidates (Bickford Smith et al. 2023), <= BALD.
 - ``baselines``: uniform random and ensemble disagreement (Christiano et al. 2017;
   ``ensemble_disagreement_segments``: from the segments' returns).
 - ``label_model``: the three-outcome label model p_psi(mu | sigma^1, sigma^2), Davidson ties on
@@ -35,6 +37,7 @@ from infomax.query.baselines import (ensemble_disagreement, ensemble_disagreemen
 from infomax.query.candidates import (Segments, cut_segments, gather_pairs, num_all_pairs,
                                       pair_indices, select_diverse, select_top,
                                       unrank_pairs)
+from infomax.query.epig import epig, epig_segments, predictive_information, target_subset
 from infomax.query.info_gain import (InfoGainTerms, gradient_step_kl, info_gain,
                                      info_gain_reference, info_gain_segments, info_gain_terms,
                                      info_gain_terms_from_noise, info_gain_terms_from_segments,
@@ -52,13 +55,16 @@ __all__ = [
     "Candidates", "InfoGainTerms", "LEFT_OUTCOME", "LabelModel", "NUM_OUTCOMES", "Query",
     "QuerySelector", "RIGHT_OUTCOME", "Segments", "TIE_OUTCOME", "bald", "bald_members",
     "bald_members_segments", "bald_segments",
-    "cut_segments", "ensemble_disagreement", "ensemble_disagreement_segments",
+    "cut_segments", "ensemble_disagreement", "ensemble_disagreement_segments", "epig",
+    "epig_segments",
     "fit_label_model", "fit_log_tie", "gather_pairs", "gradient_step_kl", "index_difference",
     "info_gain", "info_gain_reference", "info_gain_segments", "info_gain_terms",
     "info_gain_terms_from_noise", "info_gain_terms_from_segments", "info_gain_terms_segments",
     "init_label_model", "kl_hessian_diag", "label_outcomes", "make_query_selector",
     "mutual_information", "num_all_pairs", "outcome_log_probs", "outcome_scores",
-    "pair_indices", "perturb", "posterior_noise", "predicted_return", "predictive_log_probs",
+    "pair_indices", "perturb", "posterior_noise", "predicted_return", "predictive_information",
+    "predictive_log_probs",
     "random_scores", "return_difference", "return_differences", "second_order_kl",
-    "segment_returns", "select_diverse", "select_top", "tie_log_likelihood", "unrank_pairs",
+    "segment_returns", "select_diverse", "select_top", "target_subset", "tie_log_likelihood",
+    "unrank_pairs",
 ]

@@ -1,7 +1,7 @@
 """``make_query_selector(cfg, reward_cfg) -> QuerySelector``: one interface over the four schemes.
 
-The preference loop calls only these functions, so information gain, BALD, random and ensemble
-disagreement are swapped by ``QueryConfig.scheme`` alone. A round (the seed's Algorithm 1,
+The preference loop calls only these functions, so information gain, BALD, EPIG, random and
+ensemble disagreement are swapped by ``QueryConfig.scheme`` alone. A round (the seed's Algorithm 1,
 lines 4-7 and 9):
 
     label_model = selector.fit_label_model(params, buffer, k_fit)
@@ -22,12 +22,15 @@ from infomax.query import label_model as lm
 from infomax.query.bald import bald, bald_members, bald_members_segments, bald_segments
 from infomax.query.baselines import (ensemble_disagreement, ensemble_disagreement_segments,
                                      random_scores)
+from infomax.query.epig import epig, epig_segments
 from infomax.query.info_gain import info_gain, info_gain_segments
+from infomax.query.posterior import perturb, posterior_noise
 from infomax.reward.buffer import LabelBuffer
 from infomax.types import PRNGKey, Transition
 
 _SCHEME_MODELS = {"infogain": ("bnn",), "bald": ("bnn", "ensemble"),
-                  "ensemble": ("ensemble",), "random": ("bnn", "mlp", "ensemble")}
+                  "epig": ("bnn", "ensemble"), "ensemble": ("ensemble",),
+                  "random": ("bnn", "mlp", "ensemble")}
 
 
 class Candidates(NamedTuple):
@@ -95,8 +98,8 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
   """Builds the query scheme ``cfg.scheme`` for a reward model ``reward_cfg.model``.
 
   Raises:
-    ValueError: if the scheme needs another reward model (infogain: bnn; bald: bnn, or the
-      ensemble's members as particles, ``bald.bald_members``; ensemble: ensemble; random: any).
+    ValueError: if the scheme needs another reward model (infogain: bnn; bald and epig: bnn, or
+      the ensemble's members as particles; ensemble: ensemble; random: any).
   """
   allowed = _SCHEME_MODELS[cfg.scheme]
   if reward_cfg.model not in allowed:
@@ -120,7 +123,18 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
     pairs = cand.pair_indices(k_pairs, cfg.num_candidates, cfg.num_pairs)
     return Candidates(segments=segments, pairs=pairs)
 
+  def draws(params, key):
+    """epig's parameter draws (BNN samples or the members) and the key of its target draw."""
+    k_theta, k_target = jax.random.split(key)
+    if reward_cfg.model == "ensemble":
+      return params, k_target
+    return perturb(params, posterior_noise(params, k_theta, cfg.num_samples)), k_target
+
   def score(params, label_model, pairs, key):
+    if cfg.scheme == "epig":
+      thetas, k_target = draws(params, key)
+      return epig(thetas, pairs, k_target, label_model.log_tie, num_targets=cfg.num_targets,
+                  chunk_size=cfg.chunk_size)
     if cfg.scheme == "infogain":
       return info_gain(params, pairs, key, label_model.log_tie, num_samples=cfg.num_samples,
                        step_size=cfg.step_size, estimator=cfg.estimator,
@@ -135,6 +149,10 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
     return random_scores(key, pairs.shape[0])
 
   def score_segments(params, label_model, segments, index, key):
+    if cfg.scheme == "epig":
+      thetas, k_target = draws(params, key)
+      return epig_segments(thetas, segments, index, k_target, label_model.log_tie,
+                           num_targets=cfg.num_targets, chunk_size=cfg.chunk_size)
     if cfg.scheme == "infogain":
       return info_gain_segments(params, segments, index, key, label_model.log_tie,
                                 num_samples=cfg.num_samples, step_size=cfg.step_size,
