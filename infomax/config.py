@@ -364,6 +364,10 @@ class QueryConfig:
   """Upper bound of psi = log nu."""
   tie_fit_steps: int = 20
   """Newton steps of the tie model's maximum-likelihood fit."""
+  power_beta: float | None = None
+  """None (default): the top t pairs by score, as the seed does. beta > 0: power acquisition,
+  t pairs drawn without replacement with probability proportional to score^beta (Kirsch et al.
+  2023; ``candidates.power_scores``), then ``segment_reuse_penalty`` as usual."""
   segment_reuse_penalty: float = 1.0
   """Batch diversity of the top t: 1 (default) takes the t best pairs, as the seed does; below 1,
   a greedy pick multiplies a pair's score by this factor for every chosen pair it shares a
@@ -390,6 +394,8 @@ class QueryConfig:
            f"at most the {self.pairs_per_round} candidate pairs per round")
     _check(self.log_tie_min < self.log_tie_max, "log_tie_min", self.log_tie_min,
            f"a number < log_tie_max = {self.log_tie_max}")
+    _check(self.power_beta is None or self.power_beta > 0, "power_beta", self.power_beta,
+           "None or a number > 0")
     _check(0 <= self.segment_reuse_penalty <= 1, "segment_reuse_penalty",
            self.segment_reuse_penalty, "0 <= value <= 1")
 

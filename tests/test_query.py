@@ -20,7 +20,8 @@ from infomax.query import (bald, bald_members, bald_members_segments, bald_segme
                            make_query_selector,
                            outcome_log_probs, outcome_scores, pair_indices, perturb,
                            posterior_noise,
-                           random_scores, return_differences, second_order_kl, select_diverse,
+                           power_scores, random_scores, return_differences, second_order_kl,
+                           select_diverse,
                            select_top,
                            tie_log_likelihood, unrank_pairs)
 from infomax.query import mutual_information as MUTUAL_INFORMATION
@@ -617,6 +618,25 @@ def test_select_diverse_known_answers_and_penalty_one_is_top():
   assert pick._cache_size() == 3
 
 
+def test_power_scores_draw_in_proportion_to_score_to_the_beta():
+  draw = jax.jit(jax.vmap(lambda k, s, beta: jnp.argmax(power_scores(s, k, beta)),
+                          in_axes=(0, None, None)))
+  keys = jax.random.split(jax.random.PRNGKey(0), 6000)
+  scores = jnp.array([1.0, 2.0, 3.0, 0.0])
+  for beta, probs in ((1.0, [1 / 6, 2 / 6, 3 / 6, 0]), (2.0, [1 / 14, 4 / 14, 9 / 14, 0])):
+    freq = np.bincount(np.asarray(draw(keys, scores, beta)), minlength=4) / len(keys)
+    np.testing.assert_allclose(freq, probs, atol=0.02)  # binomial std <= 0.0065
+    assert freq[3] == 0.0  # a zero score is never drawn while a positive one is left
+  # A large beta is the plain top t; the draw is a function of the key.
+  pairs = jnp.array([[0, 1], [0, 2], [1, 2], [2, 3], [1, 3]])
+  s = jnp.array([0.5, 0.9, 0.1, 0.7, 0.3])
+  np.testing.assert_array_equal(
+      select_top(power_scores(s, jax.random.PRNGKey(1), 1e3), pairs, 3)[0],
+      select_top(s, pairs, 3)[0])
+  np.testing.assert_array_equal(power_scores(s, jax.random.PRNGKey(2), 1.0),
+                                power_scores(s, jax.random.PRNGKey(2), 1.0))
+
+
 def _rollout(t, b, done):
   steps = jnp.arange(t, dtype=jnp.float32)[:, None] * jnp.ones((1, b))
   envs = jnp.arange(b, dtype=jnp.float32)[None, :] * jnp.ones((t, 1))
@@ -679,7 +699,8 @@ def test_query_config_validation():
                         ({"num_candidates": 4, "num_pairs": 7}, "num_pairs"),
                         ({"num_candidates": 4, "top_t": 7}, "top_t"),
                         ({"log_tie_min": 6.0}, "log_tie_min"),
-                        ({"candidate_envs": 0}, "candidate_envs")]:
+                        ({"candidate_envs": 0}, "candidate_envs"),
+                        ({"power_beta": 0.0}, "power_beta"), ({"num_targets": 0}, "num_targets")]:
     with pytest.raises(ValueError, match=f"^{field}="):
       QueryConfig(**kwargs)
   assert QueryConfig(num_candidates=10).pairs_per_round == 45
@@ -727,6 +748,24 @@ def test_query_selector_round(scheme, model):
   np.testing.assert_array_equal(query.seg1, seg[query.pairs[:, 0]])
   np.testing.assert_array_equal(query.true_reward2,
                                 candidates.segments.true_reward[query.pairs[:, 1]])
+
+
+def test_query_selector_power_acquisition_round():
+  cfg = QueryConfig(scheme="epig", power_beta=1.0, **SELECTOR_CFG)
+  reward_cfg = RewardConfig(model="ensemble", hidden=(8,), ensemble_size=3)
+  selector = make_query_selector(cfg, reward_cfg)
+  params = jax.jit(make_reward_model(reward_cfg, 3).init)(jax.random.PRNGKey(0)).params
+  data = _rollout(10, 3, jnp.zeros((10, 3)))
+  data = data._replace(obs=data.obs + jax.random.normal(jax.random.PRNGKey(1), data.obs.shape))
+  candidates = PROPOSE(data, jax.random.PRNGKey(2))
+  select = jax.jit(selector.select)
+  picks = [select(params, selector.init_label_model(), candidates, jax.random.PRNGKey(k))
+           for k in range(8)]
+  for q in picks:
+    assert bool(q.valid.all()) and len({tuple(sorted(p)) for p in np.asarray(q.pairs)}) == 3
+  # A draw, not the deterministic top 3: different keys give different batches.
+  assert len({tuple(np.asarray(q.index)) for q in picks}) > 1
+  assert select._cache_size() == 1
 
 
 def test_query_selector_rejects_a_mismatched_model():

@@ -20,7 +20,8 @@
   the posterior predictive, psi fitted by maximum likelihood.
 - ``posterior``: the S posterior samples every scorer shares (one noise draw per call).
 - ``candidates``: segments cut from rollouts, their pairs, top-t selection without repeats
-  (or greedy, discounting pairs that reuse a chosen segment: ``select_diverse``).
+  (or greedy, discounting pairs that reuse a chosen segment: ``select_diverse``; or a draw with
+  probability proportional to score^beta: ``power_scores``).
 - ``selector``: ``make_query_selector(QueryConfig, RewardConfig) -> QuerySelector``.
 
 Every scorer takes candidate pairs [N, 2, T, D], or (``*_segments``) m segments [m, T, D] and
@@ -35,8 +36,8 @@ from infomax.query.bald import (bald, bald_members, bald_members_segments, bald_
 from infomax.query.baselines import (ensemble_disagreement, ensemble_disagreement_segments,
                                      random_scores)
 from infomax.query.candidates import (Segments, cut_segments, gather_pairs, num_all_pairs,
-                                      pair_indices, select_diverse, select_top,
-                                      unrank_pairs)
+                                      pair_indices, power_scores, select_diverse,
+                                      select_top, unrank_pairs)
 from infomax.query.epig import epig, epig_segments, predictive_information, target_subset
 from infomax.query.info_gain import (InfoGainTerms, gradient_step_kl, info_gain,
                                      info_gain_reference, info_gain_segments, info_gain_terms,
@@ -62,7 +63,7 @@ __all__ = [
     "info_gain_terms_from_noise", "info_gain_terms_from_segments", "info_gain_terms_segments",
     "init_label_model", "kl_hessian_diag", "label_outcomes", "make_query_selector",
     "mutual_information", "num_all_pairs", "outcome_log_probs", "outcome_scores",
-    "pair_indices", "perturb", "posterior_noise", "predicted_return", "predictive_information",
+    "pair_indices", "perturb", "posterior_noise", "power_scores", "predicted_return", "predictive_information",
     "predictive_log_probs",
     "random_scores", "return_difference", "return_differences", "second_order_kl",
     "segment_returns", "select_diverse", "select_top", "target_subset", "tie_log_likelihood",

@@ -181,6 +181,31 @@ def _competing_scores(scores: jax.Array, pairs: jax.Array) -> jax.Array:
   return jnp.where(jnp.zeros_like(repeated).at[order].set(repeated), -jnp.inf, s)
 
 
+def power_scores(scores: jax.Array, key: PRNGKey, beta: float) -> jax.Array:
+  """Scores whose top t is a draw of t pairs without replacement, P(pair) proportional to s^beta.
+
+  Power acquisition (Kirsch et al. 2023, "Stochastic batch acquisition: a simple baseline for
+  deep active learning"): the top t of beta log s + g, g ~ Gumbel(0, 1), is such a draw
+  (Gumbel-top-k). The greedy top t of an uncertainty score takes the extreme tail of one
+  round's candidates, often outliers and pairs of one segment; the draw keeps most of the
+  preference for high scores and spreads the batch. beta -> infinity is the plain top t, 0 is
+  uniform. Returned as exp(c (z - max z)), z = beta log s + g, c = min(1, 1 / beta): positive and
+  in z's order, so ``select_top`` and ``select_diverse`` take them as they take scores (for
+  beta >= 1 they are s e^(g / beta) up to a constant; c keeps large betas from underflowing).
+
+  Args:
+    scores: [N] float, >= 0 (0 is never drawn while a positive score is left).
+    key: PRNG key of the Gumbel noise.
+    beta: the power, > 0.
+
+  Returns:
+    [N] float in [0, 1].
+  """
+  z = beta * jnp.log(jnp.maximum(scores, 0.0)) + jax.random.gumbel(key, scores.shape)
+  z = jnp.where(jnp.isnan(z), -jnp.inf, z)
+  return jnp.exp(jnp.minimum(1.0, 1.0 / beta) * (z - jnp.max(z)))
+
+
 def select_diverse(scores: jax.Array, pairs: jax.Array, top_t: int, num_segments: int,
                    reuse_penalty: float) -> tuple[jax.Array, jax.Array]:
   """Greedy top-t that discounts pairs reusing an already chosen segment.

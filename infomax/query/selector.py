@@ -170,12 +170,16 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
 
   def select(params, label_model, candidates, key):
     segments = candidates.segments
+    if cfg.power_beta is not None:  # only then, so that the default's draws stay as they were
+      key, k_power = jax.random.split(key)
     scores = score_segments(params, label_model, segments.features, candidates.pairs, key)
+    ranked = scores if cfg.power_beta is None else cand.power_scores(scores, k_power,
+                                                                     cfg.power_beta)
     if cfg.segment_reuse_penalty < 1:
-      index, valid = cand.select_diverse(scores, candidates.pairs, cfg.top_t,
+      index, valid = cand.select_diverse(ranked, candidates.pairs, cfg.top_t,
                                          cfg.num_candidates, cfg.segment_reuse_penalty)
     else:
-      index, valid = cand.select_top(scores, candidates.pairs, cfg.top_t)
+      index, valid = cand.select_top(ranked, candidates.pairs, cfg.top_t)
     chosen = candidates.pairs[index]
     i, j = chosen[:, 0], chosen[:, 1]
     return Query(index=index, pairs=chosen, score=scores[index], valid=valid,
