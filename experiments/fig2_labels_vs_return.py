@@ -86,6 +86,10 @@ def build_parser() -> argparse.ArgumentParser:
     help="store the runs as SCHEME@TAG (a variant, e.g. with --query overrides, drawn dashed)")
   a("--out", default="experiments/results/fig2", help="output folder (default: %(default)s)")
   a("--replot", action="store_true", help="only redraw the PNG and table from DIR/fig2.json")
+  a("--draw", nargs="+", default=None, metavar="NAME",
+    help="with --replot: also draw only these runs (e.g. random random@ens epig@ens+pow) into "
+         "DIR/fig2_NAME.png, NAME from --png")
+  a("--png", default="subset", help="with --draw: the PNG's name suffix (default: %(default)s)")
   a("--merge", nargs="+", default=[], metavar="DIR",
     help="with --replot: first merge these folders' fig2.json into DIR's (runs split over "
          "processes or GPU calls; a later folder's run of the same env and scheme wins)")
@@ -210,10 +214,15 @@ def plot(results: dict, path: str) -> bool:
   fig, axes = plt.subplots(1, len(envs), figsize=(4.6 * len(envs), 3.8), squeeze=False)
   for ax, env in zip(axes[0], envs):
     env_res = results["envs"][env]
+    # One colour per scheme; one line style and marker per tag (variant), the plain run solid.
+    tags = list(dict.fromkeys(n.partition("@")[2] for n in env_res.get("schemes", {})))
+    tags = [""] + [t for t in tags if t]
     for name, r in env_res.get("schemes", {}).items():
       mean, lo, hi = common.t_interval(np.asarray(r["returns"]))
       c = _COLORS.get(name.split("@")[0])
-      ax.plot(r["labels"], mean, marker="o", ms=3, color=c, ls="--" if "@" in name else "-",
+      k = tags.index(name.partition("@")[2])
+      ax.plot(r["labels"], mean, marker="os^vDP*X"[k % 8], ms=3.5, color=c,
+              ls=["-", "--", ":", "-.", (0, (5, 1)), (0, (3, 1, 1, 1))][k % 6],
               label=f"{name} ({len(r['returns'])} seeds)")
       ax.fill_between(r["labels"], lo, hi, color=c, alpha=0.2)
     if "ppo" in env_res:
@@ -338,6 +347,18 @@ def main(argv=None) -> int:
     if args.merge:
       common.save_json(path, results)
     write_outputs(results, args.out)
+    if args.draw:
+      subset = json.loads(json.dumps(results))
+      names = {n for env_res in subset["envs"].values() for n in env_res.get("schemes", {})}
+      missing = [n for n in args.draw if n not in names]
+      if missing:
+        raise SystemExit(f"--draw: no run named {missing[0]!r}; valid: {', '.join(sorted(names))}")
+      for env_res in subset["envs"].values():
+        runs = env_res.get("schemes", {})
+        env_res["schemes"] = {n: runs[n] for n in args.draw if n in runs}
+      png = os.path.join(args.out, f"fig2_{args.png}.png")
+      if plot(subset, png):
+        common.log(f"wrote {png}")
     print(table_markdown(results))
     return 0
   results["versions"] = common.versions()
