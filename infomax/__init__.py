@@ -26,7 +26,9 @@ Reward models (``infomax.reward``)
 
 Query selection (``infomax.query``)
   ``make_query_selector(QueryConfig, RewardConfig) -> QuerySelector``: expected information gain
-  sum_mu p(mu) KL(q(phi'_mu) || q(phi)), BALD, random, ensemble disagreement.
+  sum_mu p(mu) KL(q(phi'_mu) || q(phi)), BALD I(mu; theta), EPIG E_tau I(mu; mu*_tau) (what a
+  label tells about the labels of the round's pairs), random, ensemble disagreement; BALD and
+  EPIG also over an ensemble's members as particles; top-t or power-acquisition batches.
 
 Teachers (``infomax.labelers``)
   ``label(TeacherConfig, true_rewards[t, 2, T], key)``: the seed's oracle and B-Pref's knobs.
