@@ -451,7 +451,11 @@ def test_ensemble_spread_smaller_where_labelled_data_were_seen():
     "raw reward, on the reward centred per sample (the offset is unidentified by preferences) and "
     "on within-half reward differences, against 0.93-1.10 for the all-box control; a disc of "
     "labels around the centre gave a ratio-of-ratios of 1.00-1.06. For a nearly linear r_hat a "
-    "mean-field std depends on |x_i| only, which a mirror image keeps. The ensemble passes."))
+    "mean-field std depends on |x_i| only, which a mirror image keeps. The ensemble passes. "
+    "2026-12-16, ratio-of-ratios: 1.05-1.31 with the first layer's ReLU hyperplanes spread over "
+    "the box (biases -c.w, c uniform in it), 0.98-1.29 starting at the prior width with Adam "
+    "3e-2 (local reparameterisation or not); 0.84 at prior std 0.5, where the Spearman "
+    "correlation fell to 0.57-0.77."))
 def test_bnn_posterior_std_smaller_where_labelled_data_were_seen():
   seen, unseen = _std_seen_unseen("bnn", half_box=True)
   seen_all, unseen_all = _std_seen_unseen("bnn", half_box=False)
