@@ -393,3 +393,34 @@ def action_variance_share(reward_model, params, env, n: int = 21, k: int = 5) ->
   x = np.concatenate([np.repeat(xy, len(act), 0), np.tile(act, (len(xy), 1))], -1)
   r = np.asarray(reward_model.mean(params, jnp.asarray(x, jnp.float32))).reshape(len(xy), len(act))
   return float(r.mean(0).var() / max(r.var(), 1e-12))
+
+
+def restore_cli_run(out: str, env: str):
+  """The newest checkpoint of a ``python -m infomax.run --env ENV --out OUT`` preference run.
+
+  Rebuilds the run's program from its ``config.json`` (the CLI's own ``_Setup``) and restores
+  into the abstract state ``--resume`` uses.
+
+  Returns:
+    ``(args, setup, cycle, states)``: the run's argparse namespace, its ``_Setup``, the cycle of
+    the checkpoint, and the state with a leading seed axis on every leaf.
+
+  Raises:
+    SystemExit: naming the folder, if the run is of another env or on the true reward.
+  """
+  import argparse
+
+  from infomax import checkpoint, sharding
+  from infomax import run as cli
+
+  with open(f"{out}/config.json") as f:
+    saved = json.load(f)["args"]
+  if saved["env"] != env or saved["true_reward"]:
+    raise SystemExit(f"{out}: expected a {env} preference run (got env {saved['env']!r}, "
+                     f"true_reward {saved['true_reward']})")
+  args = argparse.Namespace(**{**vars(cli.build_parser().parse_args([])), **saved})
+  setup = cli._Setup(args)
+  abstract = sharding.shard(setup.program, sharding.make_mesh(args.devices, args.seed_devices)) \
+      .abstract_state(args.seeds)
+  step, states = checkpoint.restore(f"{out}/checkpoints", abstract)
+  return args, setup, step, states

@@ -348,14 +348,13 @@ def main(argv=None) -> int:
       common.save_json(path, results)
     write_outputs(results, args.out)
     if args.draw:
-      subset = json.loads(json.dumps(results))
-      names = {n for env_res in subset["envs"].values() for n in env_res.get("schemes", {})}
+      names = {n for env_res in results["envs"].values() for n in env_res.get("schemes", {})}
       missing = [n for n in args.draw if n not in names]
       if missing:
         raise SystemExit(f"--draw: no run named {missing[0]!r}; valid: {', '.join(sorted(names))}")
-      for env_res in subset["envs"].values():
-        runs = env_res.get("schemes", {})
-        env_res["schemes"] = {n: runs[n] for n in args.draw if n in runs}
+      subset = {"envs": {env: {**env_res, "schemes": {n: env_res["schemes"][n] for n in args.draw
+                                                      if n in env_res.get("schemes", {})}}
+                         for env, env_res in results["envs"].items()}}
       png = os.path.join(args.out, f"fig2_{args.png}.png")
       if plot(subset, png):
         common.log(f"wrote {png}")

@@ -19,7 +19,6 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import json
 
 
 def main() -> None:
@@ -31,23 +30,13 @@ def main() -> None:
   import jax.numpy as jnp
   import numpy as np
 
-  from infomax import checkpoint, sharding
-  from infomax import run as cli
+  from common import restore_cli_run
 
   for out in a.out:
-    with open(f"{out}/config.json") as f:
-      saved = json.load(f)["args"]
-    if saved["env"] != "point_nav" or saved["true_reward"]:
-      raise SystemExit(f"{out}: expected a point_nav preference run (got env {saved['env']!r}, "
-                       f"true_reward {saved['true_reward']})")
-    args = argparse.Namespace(**{**vars(cli.build_parser().parse_args([])), **saved})
-    setup = cli._Setup(args)
+    args, setup, step, states = restore_cli_run(out, "point_nav")
     program = setup.program
-    abstract = sharding.shard(program, sharding.make_mesh(args.devices, args.seed_devices)) \
-        .abstract_state(args.seeds)
-    step, states = checkpoint.restore(f"{out}/checkpoints", abstract)
     goal = np.asarray(setup.env.unwrapped.goal)
-    print(f"{out}: --query {saved['query']}, reward model {setup.reward.model}, cycle {step}")
+    print(f"{out}: --query {args.query}, reward model {setup.reward.model}, cycle {step}")
     print("  seed  labels     gap   dist   uniq  agree")
     for s in range(args.seeds):
       state = jax.tree.map(lambda x: x[s], states)

@@ -15,7 +15,6 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import json
 
 
 def main() -> None:
@@ -27,21 +26,10 @@ def main() -> None:
   import jax.numpy as jnp
   import numpy as np
 
-  from infomax import checkpoint, sharding
-  from infomax import run as cli
+  from common import restore_cli_run
 
-  with open(f"{a.out}/config.json") as f:
-    saved = json.load(f)["args"]
-  if saved["env"] != "reacher" or saved["true_reward"]:
-    raise SystemExit(f"{a.out}: expected a reacher preference run (got env {saved['env']!r}, "
-                     f"true_reward {saved['true_reward']})")
-  args = argparse.Namespace(**{**vars(cli.build_parser().parse_args([])), **saved})
-  setup = cli._Setup(args)
+  args, setup, step, states = restore_cli_run(a.out, "reacher")
   program = setup.program
-  # The abstract state ``python -m infomax.run --resume`` restores into.
-  abstract = sharding.shard(program, sharding.make_mesh(args.devices, args.seed_devices)) \
-      .abstract_state(args.seeds)
-  step, states = checkpoint.restore(f"{a.out}/checkpoints", abstract)
   obs_dim = setup.env.observation_size
   for s in range(args.seeds):
     state = jax.tree.map(lambda x: x[s], states)

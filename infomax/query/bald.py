@@ -74,12 +74,8 @@ def bald(q: bnn.MeanField, pairs: jax.Array, key: PRNGKey, log_tie: jax.Array, *
   Returns:
     Mutual information per pair, [N], in [0, log 3].
   """
-  thetas = perturb(q, posterior_noise(q, key, num_samples))
-
-  def score(pair):
-    return mutual_information(outcome_log_probs(return_differences(thetas, pair), log_tie))
-
-  return map_pairs(score, pairs, chunk_size)
+  return bald_members(perturb(q, posterior_noise(q, key, num_samples)), pairs, log_tie,
+                      chunk_size=chunk_size)
 
 
 def bald_segments(q: bnn.MeanField, segments: jax.Array, index: jax.Array, key: PRNGKey,
@@ -103,13 +99,8 @@ def bald_segments(q: bnn.MeanField, segments: jax.Array, index: jax.Array, key: 
   Returns:
     Mutual information per pair, [N], in [0, log 3].
   """
-  returns = segment_returns(perturb(q, posterior_noise(q, key, num_samples)), segments,
-                            chunk_size)                               # [m, S]
-
-  def score(ij):
-    return mutual_information(outcome_log_probs(index_difference(returns, ij), log_tie))
-
-  return map_pairs(score, index, chunk_size)
+  return bald_members_segments(perturb(q, posterior_noise(q, key, num_samples)), segments,
+                               index, log_tie, chunk_size=chunk_size)
 
 
 def bald_members(members: networks.Params, pairs: jax.Array, log_tie: jax.Array, *,
@@ -117,8 +108,10 @@ def bald_members(members: networks.Params, pairs: jax.Array, log_tie: jax.Array,
   """BALD scores of N candidate pairs with the K ensemble members as equally weighted
   particles of the posterior: the expected information gain E_mu KL(w'(mu) || w), nats, [N].
 
+  ``bald`` is this over S posterior samples of the BNN.
+
   Args:
-    members: ensemble parameters, every leaf [K, ...] (``reward.init_ensemble``).
+    members: ensemble parameters (or any parameter draws), every leaf [K, ...].
     pairs: candidate pairs [N, 2, T, D].
     log_tie: psi of the label model, scalar.
     chunk_size: pairs per chunk, static.

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 from infomax.config import QueryConfig, RewardConfig
 from infomax.query import candidates as cand
 from infomax.query import label_model as lm
-from infomax.query.bald import bald, bald_members, bald_members_segments, bald_segments
+from infomax.query.bald import bald_members, bald_members_segments
 from infomax.query.baselines import (ensemble_disagreement, ensemble_disagreement_segments,
                                      random_scores)
 from infomax.query.epig import epig, epig_segments
@@ -123,47 +123,43 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
     pairs = cand.pair_indices(k_pairs, cfg.num_candidates, cfg.num_pairs)
     return Candidates(segments=segments, pairs=pairs)
 
-  def draws(params, key):
-    """epig's parameter draws (BNN samples or the members) and the key of its target draw."""
-    k_theta, k_target = jax.random.split(key)
+  def particles(params, key):
+    """The parameter draws bald and epig average over: the ensemble's members, or S samples
+    theta_s ~ q of the BNN (``posterior.posterior_noise`` with ``key``)."""
     if reward_cfg.model == "ensemble":
-      return params, k_target
-    return perturb(params, posterior_noise(params, k_theta, cfg.num_samples)), k_target
+      return params
+    return perturb(params, posterior_noise(params, key, cfg.num_samples))
 
   def score(params, label_model, pairs, key):
     if cfg.scheme == "epig":
-      thetas, k_target = draws(params, key)
-      return epig(thetas, pairs, k_target, label_model.log_tie, num_targets=cfg.num_targets,
-                  chunk_size=cfg.chunk_size)
+      k_theta, k_target = jax.random.split(key)
+      return epig(particles(params, k_theta), pairs, k_target, label_model.log_tie,
+                  num_targets=cfg.num_targets, chunk_size=cfg.chunk_size)
     if cfg.scheme == "infogain":
       return info_gain(params, pairs, key, label_model.log_tie, num_samples=cfg.num_samples,
                        step_size=cfg.step_size, estimator=cfg.estimator,
                        chunk_size=cfg.chunk_size)
-    if cfg.scheme == "bald" and reward_cfg.model == "ensemble":
-      return bald_members(params, pairs, label_model.log_tie, chunk_size=cfg.chunk_size)
     if cfg.scheme == "bald":
-      return bald(params, pairs, key, label_model.log_tie, num_samples=cfg.num_samples,
-                  chunk_size=cfg.chunk_size)
+      return bald_members(particles(params, key), pairs, label_model.log_tie,
+                          chunk_size=cfg.chunk_size)
     if cfg.scheme == "ensemble":
       return ensemble_disagreement(params, pairs, cfg.chunk_size)
     return random_scores(key, pairs.shape[0])
 
   def score_segments(params, label_model, segments, index, key):
     if cfg.scheme == "epig":
-      thetas, k_target = draws(params, key)
-      return epig_segments(thetas, segments, index, k_target, label_model.log_tie,
-                           num_targets=cfg.num_targets, chunk_size=cfg.chunk_size)
+      k_theta, k_target = jax.random.split(key)
+      return epig_segments(particles(params, k_theta), segments, index, k_target,
+                           label_model.log_tie, num_targets=cfg.num_targets,
+                           chunk_size=cfg.chunk_size)
     if cfg.scheme == "infogain":
       return info_gain_segments(params, segments, index, key, label_model.log_tie,
                                 num_samples=cfg.num_samples, step_size=cfg.step_size,
                                 estimator=cfg.estimator, chunk_size=cfg.chunk_size,
                                 method=cfg.segment_method)
-    if cfg.scheme == "bald" and reward_cfg.model == "ensemble":
-      return bald_members_segments(params, segments, index, label_model.log_tie,
-                                   chunk_size=cfg.chunk_size)
     if cfg.scheme == "bald":
-      return bald_segments(params, segments, index, key, label_model.log_tie,
-                           num_samples=cfg.num_samples, chunk_size=cfg.chunk_size)
+      return bald_members_segments(particles(params, key), segments, index,
+                                   label_model.log_tie, chunk_size=cfg.chunk_size)
     if cfg.scheme == "ensemble":
       return ensemble_disagreement_segments(params, segments, index, cfg.chunk_size)
     return random_scores(key, index.shape[0])
