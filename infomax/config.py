@@ -368,6 +368,11 @@ class QueryConfig:
   """None (default): the top t pairs by score, as the seed does. beta > 0: power acquisition,
   t pairs drawn without replacement with probability proportional to score^beta (Kirsch et al.
   2023; ``candidates.power_scores``), then ``segment_reuse_penalty`` as usual."""
+  random_rounds: int = 0
+  """Labelling rounds, from the first, that ask uniformly random pairs before the scheme takes
+  over (a random seed set, as pool-based active learning often starts): the scheme's scores
+  mean little while the model has seen few labels. 0 (default): the scheme from the first
+  round, as the seed does."""
   segment_reuse_penalty: float = 1.0
   """Batch diversity of the top t: 1 (default) takes the t best pairs, as the seed does; below 1,
   a greedy pick multiplies a pair's score by this factor for every chosen pair it shares a
@@ -396,6 +401,7 @@ class QueryConfig:
            f"a number < log_tie_max = {self.log_tie_max}")
     _check(self.power_beta is None or self.power_beta > 0, "power_beta", self.power_beta,
            "None or a number > 0")
+    _check(self.random_rounds >= 0, "random_rounds", self.random_rounds, "an integer >= 0")
     _check(0 <= self.segment_reuse_penalty <= 1, "segment_reuse_penalty",
            self.segment_reuse_penalty, "0 <= value <= 1")
 

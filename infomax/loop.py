@@ -26,6 +26,7 @@ halves compute what ``step`` does; the cycles between rounds run as chunks of ``
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Callable, NamedTuple
 
 import jax
@@ -252,6 +253,10 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
       return data
     return data._replace(action=jnp.zeros_like(data.action))
   selector = make_query_selector(query_cfg, reward_cfg)
+  # The first ``random_rounds`` rounds ask uniformly random pairs (QueryConfig.random_rounds).
+  warmup = (make_query_selector(dataclasses.replace(query_cfg, scheme="random", power_beta=None,
+                                                    random_rounds=0), reward_cfg)
+            if query_cfg.random_rounds else None)
   schedule = jnp.asarray(per_round, jnp.int32)
   top_t = query_cfg.top_t
 
@@ -288,7 +293,12 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
     if explore_envs:
       data = explore(state, data, jax.random.fold_in(keys.propose, 1))
     candidates = selector.propose(reward_view(data, state.feature_norm), keys.propose)
-    query = selector.select(state.reward.params, state.label_model, candidates, keys.select)
+    if warmup is None:
+      query = selector.select(state.reward.params, state.label_model, candidates, keys.select)
+    else:
+      query = jax.lax.cond(cycle // loop.label_every < query_cfg.random_rounds, warmup.select,
+                           selector.select, state.reward.params, state.label_model, candidates,
+                           keys.select)
     asked = query.valid & (jnp.arange(top_t) < n)
     seg = candidates.segments
     seg_pred = reward_model.mean(state.reward.params, seg.features).sum(-1)

@@ -34,7 +34,7 @@ def test_labels_per_round_known_answers():
 
 
 def _small_cycle(num_cycles=6, budget=12, scheme="random", top_t=None, normalize_inputs=False,
-                 hidden_obs=(), explore_fraction=0.0):
+                 hidden_obs=(), explore_fraction=0.0, **query_overrides):
   pre = preset("point_nav")
   env = make_env("point_nav", **pre.env_overrides)
   rl = dataclasses.replace(pre.rl, num_envs=8, unroll_length=20)
@@ -44,7 +44,7 @@ def _small_cycle(num_cycles=6, budget=12, scheme="random", top_t=None, normalize
                     explore_fraction=explore_fraction)
   top_t = top_t or int(labels_per_round(loop).max())
   query = QueryConfig(scheme=scheme, segment_length=10, num_candidates=16, top_t=top_t,
-                      num_samples=2)
+                      num_samples=2, **query_overrides)
   return make_cycle(env, rl, opt, loop, RewardConfig(batch_size=8, num_samples=2,
                                                     normalize_inputs=normalize_inputs,
                                                     hidden_obs=hidden_obs), query)
@@ -105,6 +105,23 @@ def test_hidden_obs_and_exploration_candidates():
   # probability ~1e-9, so a small segment is one of the branch's.
   small = (np.abs(seg[..., 2:]) <= 0.2 + 1e-6).all(axis=(1, 2))
   assert small.any(), small
+
+
+def test_random_rounds_ask_random_pairs_then_the_scheme():
+  # QueryConfig.random_rounds=1: the first round (cycle 0) asks what the random scheme asks,
+  # with the same keys, so the same 4 labels; the second (cycle 2) is information gain's.
+  def labels(scheme, **kw):
+    cycle = _small_cycle(num_cycles=4, budget=8, scheme=scheme, **kw)
+    state = cycle.init(jax.random.PRNGKey(0))
+    final, _ = jax.jit(cycle.run)(state, jax.random.split(jax.random.PRNGKey(1), 4))
+    assert int(final.labels.count) == 8
+    return np.asarray(final.labels.seg1[:8]), np.asarray(final.labels.seg2[:8])
+
+  warm, rand, ig = labels("infogain", random_rounds=1), labels("random"), labels("infogain")
+  for a, b in zip(warm, rand):
+    np.testing.assert_array_equal(a[:4], b[:4])
+  assert not np.array_equal(warm[0][4:], rand[0][4:])
+  assert not np.array_equal(warm[0][:4], ig[0][:4])
 
 
 def test_inconsistent_config_names_the_value():

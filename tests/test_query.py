@@ -700,7 +700,8 @@ def test_query_config_validation():
                         ({"num_candidates": 4, "top_t": 7}, "top_t"),
                         ({"log_tie_min": 6.0}, "log_tie_min"),
                         ({"candidate_envs": 0}, "candidate_envs"),
-                        ({"power_beta": 0.0}, "power_beta"), ({"num_targets": 0}, "num_targets")]:
+                        ({"power_beta": 0.0}, "power_beta"), ({"num_targets": 0}, "num_targets"),
+                        ({"random_rounds": -1}, "random_rounds")]:
     with pytest.raises(ValueError, match=f"^{field}="):
       QueryConfig(**kwargs)
   assert QueryConfig(num_candidates=10).pairs_per_round == 45
