@@ -111,12 +111,14 @@ def _goal_pairs(runs: dict) -> list[tuple[str, str]]:
   BALD run, e.g. ``bald@ens`` (BALD over the ensemble's members, the exact expected information
   gain of that particle posterior), against random with the same tag where there is one, so that
   both use the same reward model. A tag ``MODEL+VARIANT`` (``bald@ens+div``: a query-side
-  variant on that model) is compared against ``random@MODEL``.
+  variant on that model) is compared against ``random@MODEL``, or against the longest prefix of
+  the tag that random has (``epig@ens+pow+rr3`` against ``random@ens+pow`` where that exists).
   """
   pairs = []
   for name in runs:
     base, _, tag = name.partition("@")
-    same = [f"random@{t}" for t in dict.fromkeys((tag, tag.split("+")[0])) if t]
+    parts = tag.split("+")   # ens+pow+rr3: random@ens+pow+rr3, then random@ens+pow, random@ens
+    same = [f"random@{'+'.join(parts[:k])}" for k in range(len(parts), 0, -1) if tag]
     same = [r for r in same if r in runs]
     if base in ("infogain", "bald", "epig") and same:
       pairs.append((name, same[0]))
