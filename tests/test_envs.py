@@ -93,3 +93,26 @@ def test_mjx_envs_step_under_jit_vmap(name, brax_name):
   assert reward.shape == (4, 3) and bool(jnp.isfinite(reward).all())
   # Time limit at 4 steps (or earlier termination, for the hopper and pendulum).
   assert bool((done.max(axis=0) == 1).all())
+
+
+def test_fall_penalty_marks_the_pendulum_falls():
+  # Brax's pendulum pays 1 a step; with fall_penalty P the step that ends an episode by a fall
+  # (not the time limit) pays 1 - P. Full force to one side tips the pole within 100 steps.
+  penalty = 10.0
+  env = make_env("pendulum", episode_length=1000, fall_penalty=penalty)
+
+  def body(s, _):
+    s = env.step(s, jnp.ones((2, env.action_size)))
+    return s, (s.reward, s.done, s.info["truncation"])
+
+  state = jax.jit(env.reset)(_keys(2, seed=3))
+  _, (reward, done, trunc) = jax.jit(
+      lambda s: jax.lax.scan(body, s, None, length=100))(state)
+  fell = np.asarray((done == 1) & (trunc == 0))
+  assert fell.any(axis=0).all(), "the pole should fall in both envs"
+  np.testing.assert_allclose(np.asarray(reward)[fell], 1.0 - penalty)
+  np.testing.assert_allclose(np.asarray(reward)[~fell], 1.0)
+  with pytest.raises(ValueError, match="fall_penalty=-1.0"):
+    make_env("pendulum", fall_penalty=-1.0)
+  with pytest.raises(ValueError, match="unknown override.*fall_penalty"):
+    make_env("reacher", fall_penalty=1.0)

@@ -27,6 +27,8 @@ _ENVS: dict[str, tuple[str | None, int]] = {
     "pendulum": ("inverted_pendulum", 1000),
 }
 ENV_NAMES = tuple(_ENVS)
+# Environments whose episodes terminate early (a fall), where ``fall_penalty`` applies.
+_TERMINATING = ("hopper", "pendulum")
 
 
 class Env(NamedTuple):
@@ -78,7 +80,29 @@ def _valid_overrides(name: str) -> set[str]:
     return common | (set(params) - {"self"})
   cls = brax_envs._envs[brax_name]  # noqa: SLF001 - Brax keeps its registry private.
   params = inspect.signature(cls.__init__).parameters
-  return common | {"backend"} | (set(params) - {"self", "kwargs", "backend"})
+  extra = {"fall_penalty"} if name in _TERMINATING else set()
+  return common | {"backend"} | extra | (set(params) - {"self", "kwargs", "backend"})
+
+
+class FallPenalty(brax_wrappers.Wrapper):
+  """The base environment's reward minus ``penalty`` on a step that terminates the episode (a
+  fall; not the time limit, which the episode wrapper outside adds).
+
+  Brax's inverted pendulum pays 1 for every step, so without it every segment of T steps has
+  the true return T, whether or not the pole fell in it, and the oracle teacher can only answer
+  "tie": its preferences carry no information (measured: not one decided label in a run of
+  200, experiments/README.md). With the penalty, a segment with a fall returns T - penalty per
+  fall. Christiano et al. (2017, appendix A) did much the same, replacing the MuJoCo tasks'
+  termination conditions with a penalty.
+  """
+
+  def __init__(self, env, penalty: float):
+    super().__init__(env)
+    self.penalty = float(penalty)
+
+  def step(self, state: State, action: jax.Array) -> State:
+    state = self.env.step(state, action)
+    return state.replace(reward=state.reward - self.penalty * state.done)
 
 
 def make_env(name: str, **overrides: Any) -> Env:
@@ -88,7 +112,8 @@ def make_env(name: str, **overrides: Any) -> Env:
     name: one of ``ENV_NAMES``.
     **overrides: ``episode_length`` and ``action_repeat`` for every environment; ``backend``
       (default ``"mjx"``) and the Brax constructor's arguments for the MJX environments;
-      ``goal``, ``box_size``, ``max_move`` and ``action_scale`` for ``point_nav``.
+      ``fall_penalty`` (>= 0, default 0; ``FallPenalty``) for hopper and pendulum; ``goal``,
+      ``box_size``, ``max_move`` and ``action_scale`` for ``point_nav``.
 
   Returns:
     An ``Env`` of pure batched ``reset`` / ``step`` functions.
@@ -114,12 +139,17 @@ def make_env(name: str, **overrides: Any) -> Env:
   if action_repeat < 1:
     raise ValueError(f"action_repeat must be >= 1, got {action_repeat}")
   if brax_name is None:
-    base = PointNav(**overrides)
+    raw = base = PointNav(**overrides)
   else:
     backend = overrides.pop("backend", "mjx")
     if backend not in BACKENDS:
       raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
-    base = brax_envs.get_environment(brax_name, backend=backend, **overrides)
+    fall_penalty = float(overrides.pop("fall_penalty", 0.0))
+    if not fall_penalty >= 0:
+      raise ValueError(f"fall_penalty={fall_penalty} is invalid; allowed: a number >= 0")
+    raw = base = brax_envs.get_environment(brax_name, backend=backend, **overrides)
+    if fall_penalty:
+      base = FallPenalty(raw, fall_penalty)
   wrapped = brax_wrappers.wrap(base, episode_length=episode_length, action_repeat=action_repeat)
   return Env(
       name=name,
@@ -129,5 +159,5 @@ def make_env(name: str, **overrides: Any) -> Env:
       action_size=int(base.action_size),
       episode_length=episode_length,
       action_repeat=action_repeat,
-      unwrapped=base,
+      unwrapped=raw,
   )
