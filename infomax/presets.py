@@ -78,9 +78,11 @@ _PRESETS = {
         query=QueryConfig(segment_length=25, num_candidates=64, chunk_size=_CHUNK),
     ),
     "pendulum": Preset(
-        # Brax's pendulum pays 1 a step, so without a penalty on a fall every segment ties
-        # (envs.registry.FallPenalty); any penalty > 0 separates segments with a fall.
-        env_overrides={"episode_length": 1000, "action_repeat": 1, "fall_penalty": 10.0},
+        # Brax's pendulum pays 1 a step and ends the episode on a fall, so every segment ties
+        # and a zero-mean learned reward makes staying up worth nothing. As Christiano et al.
+        # (2017) did: no termination, 1 a step upright, 0 fallen (envs.registry.FallPenalty).
+        env_overrides={"episode_length": 1000, "action_repeat": 1, "fall_penalty": 1.0,
+                       "fall_terminates": False},
         rl=RLConfig(num_envs=256, unroll_length=20, num_iterations=100),
         ppo=PPOConfig(learning_rate=3e-4, entropy_cost=1e-2, discounting=0.97,
                       reward_scaling=10.0, num_minibatches=32, num_updates_per_batch=4),

@@ -96,23 +96,40 @@ def test_mjx_envs_step_under_jit_vmap(name, brax_name):
 
 
 def test_fall_penalty_marks_the_pendulum_falls():
-  # Brax's pendulum pays 1 a step; with fall_penalty P the step that ends an episode by a fall
-  # (not the time limit) pays 1 - P. Full force to one side tips the pole within 100 steps.
+  # Brax's pendulum pays 1 a step; with fall_penalty P a step that ends an episode by a fall
+  # (not the time limit) pays 1 - P. With fall_terminates=False (the preset) the episode goes on
+  # to its time limit and every fallen step pays 1 - P. Full force to one side tips the pole
+  # within 100 steps.
   penalty = 10.0
-  env = make_env("pendulum", episode_length=1000, fall_penalty=penalty)
 
-  def body(s, _):
-    s = env.step(s, jnp.ones((2, env.action_size)))
-    return s, (s.reward, s.done, s.info["truncation"])
+  def roll(**kw):
+    env = make_env("pendulum", episode_length=1000, fall_penalty=penalty, **kw)
 
-  state = jax.jit(env.reset)(_keys(2, seed=3))
-  _, (reward, done, trunc) = jax.jit(
-      lambda s: jax.lax.scan(body, s, None, length=100))(state)
+    def body(s, _):
+      s = env.step(s, jnp.ones((2, env.action_size)))
+      return s, (s.reward, s.done, s.info["truncation"])
+
+    state = env.reset(_keys(2, seed=3))
+    _, out = jax.lax.scan(body, state, None, length=100)
+    return out
+
+  (reward, done, trunc), (reward_nt, done_nt, _) = jax.jit(
+      lambda: (roll(), roll(fall_terminates=False)))()
   fell = np.asarray((done == 1) & (trunc == 0))
   assert fell.any(axis=0).all(), "the pole should fall in both envs"
   np.testing.assert_allclose(np.asarray(reward)[fell], 1.0 - penalty)
   np.testing.assert_allclose(np.asarray(reward)[~fell], 1.0)
+  # Without termination: no episode ends within the 100 steps, the same first fall, and the
+  # pole stays down under the push.
+  assert not np.asarray(done_nt).any()
+  first = np.argmax(fell, axis=0)
+  for b in range(2):
+    np.testing.assert_allclose(np.asarray(reward_nt)[:first[b], b], 1.0)
+    assert np.asarray(reward_nt)[first[b], b] == 1.0 - penalty
+  assert (np.asarray(reward_nt)[-10:] == 1.0 - penalty).all()
   with pytest.raises(ValueError, match="fall_penalty=-1.0"):
     make_env("pendulum", fall_penalty=-1.0)
+  with pytest.raises(ValueError, match="fall_terminates='no'"):
+    make_env("pendulum", fall_terminates="no")
   with pytest.raises(ValueError, match="unknown override.*fall_penalty"):
     make_env("reacher", fall_penalty=1.0)

@@ -11,6 +11,7 @@ import inspect
 from typing import Any, Callable, NamedTuple
 
 import jax
+import jax.numpy as jnp
 from brax import envs as brax_envs
 from brax.envs.base import State
 from brax.envs.wrappers import training as brax_wrappers
@@ -80,29 +81,36 @@ def _valid_overrides(name: str) -> set[str]:
     return common | (set(params) - {"self"})
   cls = brax_envs._envs[brax_name]  # noqa: SLF001 - Brax keeps its registry private.
   params = inspect.signature(cls.__init__).parameters
-  extra = {"fall_penalty"} if name in _TERMINATING else set()
+  extra = {"fall_penalty", "fall_terminates"} if name in _TERMINATING else set()
   return common | {"backend"} | extra | (set(params) - {"self", "kwargs", "backend"})
 
 
 class FallPenalty(brax_wrappers.Wrapper):
-  """The base environment's reward minus ``penalty`` on a step that terminates the episode (a
-  fall; not the time limit, which the episode wrapper outside adds).
+  """The base environment's reward minus ``penalty`` on every step that would end the episode by
+  a fall (the time limit, added by the episode wrapper outside, is not a fall); with
+  ``terminate=False`` the fall no longer ends the episode, which then runs to its time limit.
 
-  Brax's inverted pendulum pays 1 for every step, so without it every segment of T steps has
-  the true return T, whether or not the pole fell in it, and the oracle teacher can only answer
-  "tie": its preferences carry no information (measured: not one decided label in a run of
-  200, experiments/README.md). With the penalty, a segment with a fall returns T - penalty per
-  fall. Christiano et al. (2017, appendix A) did much the same, replacing the MuJoCo tasks'
-  termination conditions with a penalty.
+  Brax's inverted pendulum pays 1 for every step, so on its own every segment of T steps has the
+  true return T, whether or not the pole fell in it, and the oracle teacher can only answer
+  "tie": its preferences carry no information (measured: not one decided label in a run of 200,
+  experiments/README.md). With the penalty a fallen step pays 1 - penalty. Termination itself
+  is a second problem for a learned reward: the policy's reward is standardised to zero mean
+  (``infomax.reward.policy_reward``), so staying alive is worth nothing in itself and ending the
+  episode early can pay. Christiano et al. (2017, appendix A) replaced the MuJoCo tasks'
+  termination conditions with a penalty for the same reasons; ``terminate=False`` with
+  ``penalty=1`` does that here (1 a step upright, 0 fallen).
   """
 
-  def __init__(self, env, penalty: float):
+  def __init__(self, env, penalty: float, terminate: bool = True):
     super().__init__(env)
     self.penalty = float(penalty)
+    self.terminate = bool(terminate)
 
   def step(self, state: State, action: jax.Array) -> State:
     state = self.env.step(state, action)
-    return state.replace(reward=state.reward - self.penalty * state.done)
+    fell = state.done
+    done = fell if self.terminate else jnp.zeros_like(fell)
+    return state.replace(reward=state.reward - self.penalty * fell, done=done)
 
 
 def make_env(name: str, **overrides: Any) -> Env:
@@ -112,7 +120,8 @@ def make_env(name: str, **overrides: Any) -> Env:
     name: one of ``ENV_NAMES``.
     **overrides: ``episode_length`` and ``action_repeat`` for every environment; ``backend``
       (default ``"mjx"``) and the Brax constructor's arguments for the MJX environments;
-      ``fall_penalty`` (>= 0, default 0; ``FallPenalty``) for hopper and pendulum; ``goal``,
+      ``fall_penalty`` (>= 0, default 0) and ``fall_terminates`` (default True) for hopper and
+      pendulum (``FallPenalty``); ``goal``,
       ``box_size``, ``max_move`` and ``action_scale`` for ``point_nav``.
 
   Returns:
@@ -147,9 +156,12 @@ def make_env(name: str, **overrides: Any) -> Env:
     fall_penalty = float(overrides.pop("fall_penalty", 0.0))
     if not fall_penalty >= 0:
       raise ValueError(f"fall_penalty={fall_penalty} is invalid; allowed: a number >= 0")
+    fall_terminates = overrides.pop("fall_terminates", True)
+    if not isinstance(fall_terminates, bool):
+      raise ValueError(f"fall_terminates={fall_terminates!r} is invalid; allowed: True or False")
     raw = base = brax_envs.get_environment(brax_name, backend=backend, **overrides)
-    if fall_penalty:
-      base = FallPenalty(raw, fall_penalty)
+    if fall_penalty or not fall_terminates:
+      base = FallPenalty(raw, fall_penalty, fall_terminates)
   wrapped = brax_wrappers.wrap(base, episode_length=episode_length, action_repeat=action_repeat)
   return Env(
       name=name,
