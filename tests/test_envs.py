@@ -97,9 +97,9 @@ def test_mjx_envs_step_under_jit_vmap(name, brax_name):
 
 def test_fall_penalty_marks_the_pendulum_falls():
   # Brax's pendulum pays 1 a step; with fall_penalty P a step that ends an episode by a fall
-  # (not the time limit) pays 1 - P. With fall_terminates=False (the preset) the episode goes on
-  # to its time limit and every fallen step pays 1 - P. Full force to one side tips the pole
-  # within 100 steps.
+  # (not the time limit) pays 1 - P. With fall_terminates=False (the preset) the pole restarts
+  # but the episode goes on to its time limit. Full force to one side tips the pole within 100
+  # steps.
   penalty = 10.0
 
   def roll(**kw):
@@ -119,14 +119,11 @@ def test_fall_penalty_marks_the_pendulum_falls():
   assert fell.any(axis=0).all(), "the pole should fall in both envs"
   np.testing.assert_allclose(np.asarray(reward)[fell], 1.0 - penalty)
   np.testing.assert_allclose(np.asarray(reward)[~fell], 1.0)
-  # Without termination: no episode ends within the 100 steps, the same first fall, and the
-  # pole stays down under the push.
+  # Without termination: no episode ends within the 100 steps, and a fall restarts the pole
+  # from the episode's first state as Brax's reset does, so the rewards are the same.
   assert not np.asarray(done_nt).any()
-  first = np.argmax(fell, axis=0)
-  for b in range(2):
-    np.testing.assert_allclose(np.asarray(reward_nt)[:first[b], b], 1.0)
-    assert np.asarray(reward_nt)[first[b], b] == 1.0 - penalty
-  assert (np.asarray(reward_nt)[-10:] == 1.0 - penalty).all()
+  np.testing.assert_array_equal(np.asarray(reward_nt), np.asarray(reward))
+  assert (fell.sum(axis=0) >= 2).all(), "the pole should fall again after its restart"
   with pytest.raises(ValueError, match="fall_penalty=-1.0"):
     make_env("pendulum", fall_penalty=-1.0)
   with pytest.raises(ValueError, match="fall_terminates='no'"):

@@ -86,19 +86,22 @@ def _valid_overrides(name: str) -> set[str]:
 
 
 class FallPenalty(brax_wrappers.Wrapper):
-  """The base environment's reward minus ``penalty`` on every step that would end the episode by
-  a fall (the time limit, added by the episode wrapper outside, is not a fall); with
-  ``terminate=False`` the fall no longer ends the episode, which then runs to its time limit.
+  """The base environment's reward minus ``penalty`` on every step that ends in a fall (the
+  base environment's ``done``; the time limit, added by the episode wrapper outside, is not a
+  fall). With ``terminate=False`` a fall puts the system back in the episode's first state, as
+  Brax's automatic reset does, but does not end the episode, which runs to its time limit.
 
   Brax's inverted pendulum pays 1 for every step, so on its own every segment of T steps has the
   true return T, whether or not the pole fell in it, and the oracle teacher can only answer
   "tie": its preferences carry no information (measured: not one decided label in a run of 200,
-  experiments/README.md). With the penalty a fallen step pays 1 - penalty. Termination itself
-  is a second problem for a learned reward: the policy's reward is standardised to zero mean
-  (``infomax.reward.policy_reward``), so staying alive is worth nothing in itself and ending the
-  episode early can pay. Christiano et al. (2017, appendix A) replaced the MuJoCo tasks'
-  termination conditions with a penalty for the same reasons; ``terminate=False`` with
-  ``penalty=1`` does that here (1 a step upright, 0 fallen).
+  experiments/README.md). With the penalty a segment pays T - penalty per fall. Termination is
+  a second problem for a learned reward: the policy's reward is standardised to zero mean
+  (``infomax.reward.policy_reward``), so staying up is worth nothing in itself and ending the
+  episode early can pay (measured: labels learned to 0.87 held-out accuracy, and the policies
+  still fell within a few dozen steps). Christiano et al. (2017, appendix A) replaced the
+  MuJoCo tasks' termination conditions with a penalty for these reasons; ``terminate=False``
+  does that here while the pole still gets a fresh start after a fall. (Keeping the fallen
+  state instead leaves a 1000-step episode with nothing to learn from once the pole is down.)
   """
 
   def __init__(self, env, penalty: float, terminate: bool = True):
@@ -106,11 +109,24 @@ class FallPenalty(brax_wrappers.Wrapper):
     self.penalty = float(penalty)
     self.terminate = bool(terminate)
 
+  def reset(self, rng: jax.Array) -> State:
+    state = self.env.reset(rng)
+    if not self.terminate:
+      state.info["fall_first_pipeline_state"] = state.pipeline_state
+      state.info["fall_first_obs"] = state.obs
+    return state
+
   def step(self, state: State, action: jax.Array) -> State:
     state = self.env.step(state, action)
     fell = state.done
-    done = fell if self.terminate else jnp.zeros_like(fell)
-    return state.replace(reward=state.reward - self.penalty * fell, done=done)
+    state = state.replace(reward=state.reward - self.penalty * fell)
+    if self.terminate:
+      return state
+    restart = lambda first, now: jnp.where(fell, first, now)  # noqa: E731 - unbatched here
+    return state.replace(
+        pipeline_state=jax.tree.map(restart, state.info["fall_first_pipeline_state"],
+                                    state.pipeline_state),
+        obs=restart(state.info["fall_first_obs"], state.obs), done=jnp.zeros_like(fell))
 
 
 def make_env(name: str, **overrides: Any) -> Env:
