@@ -80,9 +80,10 @@ _PRESETS = {
     "pendulum": Preset(
         # Brax's pendulum pays 1 a step and ends the episode on a fall, so every segment ties
         # and a zero-mean learned reward makes staying up worth nothing. As Christiano et al.
-        # (2017) did, a penalty instead of termination: a fall costs 10 and restarts the pole
-        # within the same 1000-step episode (envs.registry.FallPenalty).
-        env_overrides={"episode_length": 1000, "action_repeat": 1, "fall_penalty": 10.0,
+        # (2017) did, a penalty instead of termination: a fall pays 0 instead of 1 and restarts
+        # the pole within the same 1000-step episode (envs.registry.FallPenalty). A penalty of
+        # 10 made true-reward PPO collapse late in 2 of 5 seeds; 1 kept all 5 at 1000 (CPU).
+        env_overrides={"episode_length": 1000, "action_repeat": 1, "fall_penalty": 1.0,
                        "fall_terminates": False},
         rl=RLConfig(num_envs=256, unroll_length=20, num_iterations=100),
         ppo=PPOConfig(learning_rate=3e-4, entropy_cost=1e-2, discounting=0.97,
