@@ -122,7 +122,9 @@ class FallPenalty(brax_wrappers.Wrapper):
     state = state.replace(reward=state.reward - self.penalty * fell)
     if self.terminate:
       return state
-    restart = lambda first, now: jnp.where(fell, first, now)  # noqa: E731 - unbatched here
+    # Brax's AutoResetWrapper keys its restart on ``done``, which is cleared here, so the same
+    # restart to the first state is done in place (unbatched: this wrapper is inside the vmap).
+    restart = lambda first, now: jnp.where(fell, first, now)  # noqa: E731
     return state.replace(
         pipeline_state=jax.tree.map(restart, state.info["fall_first_pipeline_state"],
                                     state.pipeline_state),
@@ -137,8 +139,8 @@ def make_env(name: str, **overrides: Any) -> Env:
     **overrides: ``episode_length`` and ``action_repeat`` for every environment; ``backend``
       (default ``"mjx"``) and the Brax constructor's arguments for the MJX environments;
       ``fall_penalty`` (>= 0, default 0) and ``fall_terminates`` (default True) for hopper and
-      pendulum (``FallPenalty``); ``goal``,
-      ``box_size``, ``max_move`` and ``action_scale`` for ``point_nav``.
+      pendulum (``FallPenalty``); ``goal``, ``box_size``, ``max_move`` and ``action_scale`` for
+      ``point_nav``.
 
   Returns:
     An ``Env`` of pure batched ``reset`` / ``step`` functions.
