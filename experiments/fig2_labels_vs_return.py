@@ -118,7 +118,7 @@ def _goal_pairs(runs: dict) -> list[tuple[str, str]]:
   for name in runs:
     base, _, tag = name.partition("@")
     parts = tag.split("+")   # ens+pow+rr3: random@ens+pow+rr3, then random@ens+pow, random@ens
-    same = [f"random@{'+'.join(parts[:k])}" for k in range(len(parts), 0, -1) if tag]
+    same = [f"random@{'+'.join(parts[:k])}" for k in range(len(parts), 0, -1)] if tag else []
     same = [r for r in same if r in runs]
     if base in ("infogain", "bald", "epig") and same:
       pairs.append((name, same[0]))
