@@ -254,6 +254,8 @@ def _print_tables(header, rows):
   print("| " + " | ".join(cols) + " |")
   print("|" + "---|" * len(cols))
   for r in rows:
+    if "cycle" not in r["variants"]:  # cut short after Brax's run (--brax-first)
+      continue
     c, b = r["variants"]["cycle"], r.get("brax") or {}
     rl = r["variants"].get("rl_trainer")
     seeds = r.get("seeds") or {}
@@ -301,6 +303,9 @@ def main(argv=None):
   ap.add_argument("--variant-envs", nargs="*", default=["reacher"],
                   help="envs whose stage variants are measured (default: reacher)")
   ap.add_argument("--no-brax", action="store_true", help="skip Brax's PPO")
+  ap.add_argument("--brax-first", action="store_true",
+                  help="run Brax's PPO before the cycle for each env (a call cut short by a time "
+                       "limit then keeps Brax's number)")
   ap.add_argument("--backend", default="mjx")
   ap.add_argument("--seed", type=int, default=0)
   ap.add_argument("--deadline-min", type=float, default=None,
@@ -338,6 +343,13 @@ def main(argv=None):
       header.setdefault("skipped", []).append(what)
     return over
 
+  def brax_row(name, pre, env, row):
+    if not args.no_brax and name in BRAX_NAMES:
+      row["brax"] = _brax(name, pre, env, args.num_envs, args.backend, scale, args.seed)
+      _log(f"[{name}] brax: {row['brax']['sps']:,.0f} env steps/s "
+           f"({row['brax']['env_steps']:,} steps, {row['brax']['walltime_s']:.0f} s wall)")
+      save()
+
   # The main table first (every env), then seed scaling and stage variants, so that a run cut
   # short keeps the headline numbers.
   for i, name in enumerate(args.envs):
@@ -350,6 +362,8 @@ def main(argv=None):
            "env_steps_per_cycle": rl.num_envs * rl.unroll_length * env.action_repeat,
            "variants": {}}
     rows.append(row)
+    if args.brax_first:
+      brax_row(name, pre, env, row)
     inits[name] = init = jax.jit(_make(pre, env, rl, "cycle").init)
     t0 = time.perf_counter()
     states0[name] = state0 = jax.block_until_ready(init(k_env))
@@ -364,11 +378,8 @@ def main(argv=None):
     _log(f"[{name}] cycle: {m['sps']:,.0f} env steps/s, {m['ms_per_cycle']:,.1f} ms/cycle, "
          f"compile {m['compile_s']:.1f} s ({m['compile_cpu_s']:.1f} s CPU)")
     save()
-    if not args.no_brax and name in BRAX_NAMES:
-      row["brax"] = _brax(name, pre, env, args.num_envs, args.backend, scale, args.seed)
-      _log(f"[{name}] brax: {row['brax']['sps']:,.0f} env steps/s "
-           f"({row['brax']['env_steps']:,} steps, {row['brax']['walltime_s']:.0f} s wall)")
-      save()
+    if not args.brax_first:
+      brax_row(name, pre, env, row)
   for row in rows:
     name = row["env"]
     pre, env, rl = setups[name]
