@@ -73,8 +73,13 @@ _PRESETS = {
                       reward_scaling=0.1, num_minibatches=4, network=_POINT_NET),
         trpo=TRPOConfig(max_kl=0.02, discounting=0.9, reward_scaling=0.1, network=_POINT_NET),
         loop=LoopConfig(num_cycles=120, label_budget=200, label_every=4),
-        # The seed's reward is -||s - g||: r_hat(o), see RewardConfig.use_action.
-        reward=dataclasses.replace(_REWARD, use_action=False),
+        # The seed's reward is -||s - g||: r_hat(o), see RewardConfig.use_action. KL weight 0.1
+        # (a tempered ELBO): with the full KL of ~4,500 weights against at most 200 labels the
+        # posterior mean stayed a near-linear ridge, and its peak over the box lay off the
+        # visited region (1.1-1.9 from the goal in 3 of 11 runs at the moved goal (1, -1.5));
+        # at 0.1 the peak was 0.0-0.36 from it (4 seeds), and Figure 2's final return rose from
+        # -30.7 (infogain) / -31.3 (random) to -17.6 / -17.8 (5 seeds, 2026-12-17).
+        reward=dataclasses.replace(_REWARD, use_action=False, kl_weight=0.1),
         query=QueryConfig(segment_length=25, num_candidates=64, chunk_size=_CHUNK),
     ),
     "pendulum": Preset(

@@ -22,7 +22,10 @@ from infomax.presets import preset
 from infomax.rl import evaluate, make_optimizer
 
 
-def _learn(goal, seed=0):
+def _learn(goal, seeds=(0,)):
+  """Runs the point_nav preset on ``goal`` for each seed (vmapped when several) and returns, per
+  seed, the greedy policy's return, a uniform policy's return, the greedy policy's final distance
+  to the goal, and the distance from the goal to the learned reward's peak over the box."""
   pre = preset("point_nav")
   env = make_env("point_nav", **pre.env_overrides, goal=goal)
   loop = pre.loop
@@ -30,24 +33,38 @@ def _learn(goal, seed=0):
   query = dataclasses.replace(pre.query, top_t=int(labels_per_round(loop).max()))
   optimizer = make_optimizer(env, pre.rl, pre.ppo)
   cycle = make_cycle(env, pre.rl, optimizer, loop, pre.reward, query)
-  k_init, k_run, k_eval = jax.random.split(jax.random.PRNGKey(seed), 3)
-  state, _ = jax.jit(cycle.run)(cycle.init(k_init), jax.random.split(k_run, loop.num_cycles))
-  assert int(state.queries) == 200
-  greedy = evaluate(env, lambda o, k: optimizer.mode(state.policy, o), k_eval, 64)
-  uniform = evaluate(env, lambda o, k: jax.random.uniform(k, o.shape[:-1] + (2,), minval=-1.0,
-                                                           maxval=1.0), k_eval, 64)
   _, x = grid_inputs(env, 61)
-  r = cycle.reward_model.mean(state.reward.params, x)
-  peak = np.asarray(x[jnp.argmax(r), :2])
-  return (float(greedy["episode_return"].mean()), float(uniform["episode_return"].mean()),
-          float(greedy["final_distance"].mean()), float(np.linalg.norm(peak - np.asarray(goal))))
+  keys = jax.vmap(lambda s: jax.random.split(jax.random.PRNGKey(s), 3))(jnp.asarray(seeds))
+  if len(seeds) == 1:
+    state, _ = jax.jit(cycle.run)(cycle.init(keys[0, 0]),
+                                  jax.random.split(keys[0, 1], loop.num_cycles))
+    states = jax.tree.map(lambda v: v[None], state)
+  else:
+    cycle_keys = jax.vmap(lambda k: jax.random.split(k, loop.num_cycles))(keys[:, 1])
+    states, _ = jax.jit(cycle.run_seeds)(jax.vmap(cycle.init)(keys[:, 0]), cycle_keys)
+  assert (np.asarray(states.queries) == 200).all()
+  out = []
+  for i in range(len(seeds)):
+    state = jax.tree.map(lambda v: v[i], states)
+    greedy = evaluate(env, lambda o, k: optimizer.mode(state.policy, o), keys[i, 2], 64)
+    uniform = evaluate(env, lambda o, k: jax.random.uniform(k, o.shape[:-1] + (2,), minval=-1.0,
+                                                             maxval=1.0), keys[i, 2], 64)
+    r = cycle.reward_model.mean(state.reward.params, x)
+    peak = np.asarray(x[jnp.argmax(r), :2])
+    out.append((float(greedy["episode_return"].mean()), float(uniform["episode_return"].mean()),
+                float(greedy["final_distance"].mean()),
+                float(np.linalg.norm(peak - np.asarray(goal)))))
+  return out
 
 
-# The moved goal is marked slow (80 s on one core): the default run skips it, .ci/run runs it.
-@pytest.mark.parametrize("goal", [(-1.5, 1.5), pytest.param((1.0, -1.5), marks=pytest.mark.slow)])
-def test_point_nav_learns_from_200_oracle_labels(goal):
-  ret, random_ret, final_distance, peak_distance = _learn(goal)
+# The moved goal is marked slow (three seeds vmapped, about 4 minutes on 2 cores): the default
+# run skips it, .ci/run runs it.
+@pytest.mark.parametrize("goal, seeds", [((-1.5, 1.5), (0,)),
+                                         pytest.param((1.0, -1.5), (0, 1, 2),
+                                                      marks=pytest.mark.slow)])
+def test_point_nav_learns_from_200_oracle_labels(goal, seeds):
   start = float(np.linalg.norm(np.asarray(goal)))
-  assert ret > 0.6 * random_ret, (ret, random_ret)  # returns are negative
-  assert final_distance < 0.5 * start, (final_distance, start)
-  assert peak_distance < 0.5 * start, (peak_distance, start)
+  for seed, (ret, random_ret, final_distance, peak_distance) in zip(seeds, _learn(goal, seeds)):
+    assert ret > 0.6 * random_ret, (seed, ret, random_ret)  # returns are negative
+    assert final_distance < 0.5 * start, (seed, final_distance, start)
+    assert peak_distance < 0.5 * start, (seed, peak_distance, start)

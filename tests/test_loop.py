@@ -244,14 +244,14 @@ def test_cli_set_overrides_reach_the_configs_and_bad_ones_exit_2(capsys):
 
   args = cli.build_parser().parse_args(
       ["--env", "point_nav", "--num-envs", "8", "--cycles", "4", "--labels", "8",
-       "--set", "reward.kl_weight=0.1", "--set", "loop.reward_fit_steps=7",
+       "--set", "reward.kl_weight=0.25", "--set", "loop.reward_fit_steps=7",
        "--set", "query.num_candidates=12", "--set", "env.episode_length=30",
        "--set", "algo.learning_rate=5e-4"])
   setup = cli._Setup(args)
-  assert setup.reward.kl_weight == 0.1 and setup.loop.reward_fit_steps == 7
+  assert setup.reward.kl_weight == 0.25 and setup.loop.reward_fit_steps == 7
   assert setup.query.num_candidates == 12 and setup.algo_cfg.learning_rate == 5e-4
   assert setup.env_overrides["episode_length"] == 30
-  assert setup.record(args)["reward"]["kl_weight"] == 0.1
+  assert setup.record(args)["reward"]["kl_weight"] == 0.25
   for bad, message in ((["--set", "foo.x=1"], "unknown section 'foo'; valid: env, rl"),
                        (["--set", "reward.kl_weight"], "expected SECTION.FIELD=VALUE"),
                        (["--set", "reward.klw=1"], "--set reward.klw=1: RewardConfig has no field"),
