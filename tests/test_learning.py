@@ -1,11 +1,15 @@
 """The preference loop learns point_nav from about 200 oracle labels (the seed's 2-D task).
 
-One run per goal (the default (-1.5, 1.5) and one moved to the other side of the box), with the
-point_nav preset and information-gain queries: the greedy policy's true return clearly beats a
-random policy's, it ends near the goal, and the learned reward's maximum over positions lies near
-the goal: both at under half the start's distance (the centre is 2.1 from the default goal and
-1.8 from the moved one). On 2026-12-12 this test's moved-goal run put the peak 0.81 from the
-goal; a separate 2-seed run of the default goal ended 0.51 and 0.13 from it, peaks 0.42 and 0.10.
+With the point_nav preset and information-gain queries, for the default goal (-1.5, 1.5, one
+seed) and one moved to the other side of the box ((1, -1.5), three seeds vmapped): the greedy
+policy's true return clearly beats a random policy's, it ends near the goal, and the learned
+reward's maximum over positions lies near the goal: both at under half the start's distance
+(the centre is 2.1 from the default goal and 1.8 from the moved one).
+
+History: with the preset's earlier KL weight 1 the moved goal's peak was 0.54-1.89 from it over
+11 runs (3 over the bound; CI failed on one, 1.89: a near-linear ridge peaking off the visited
+region). With KL weight 0.1 (2026-12-17, 2 cores): default goal final distance 0.06, peak 0.10;
+moved goal final 0.45 / 0.04 / 0.11, peak 0.45 / 0.00 / 0.14 (seeds 0-2, vmapped).
 """
 
 import dataclasses
