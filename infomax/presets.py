@@ -95,6 +95,9 @@ _PRESETS = {
                       reward_scaling=10.0, num_minibatches=32, num_updates_per_batch=4),
         trpo=TRPOConfig(max_kl=0.01, discounting=0.97, reward_scaling=10.0),
         loop=LoopConfig(num_cycles=100, label_budget=400, label_every=5),
+        # KL weight 0.1 as on point_nav: at the half CPU scale (5 seeds, 200 labels) random went
+        # from 982.3 to 989.4 and infogain from 902.6 to 960.4 (not significant; 2026-12-17).
+        reward=dataclasses.replace(_REWARD, kl_weight=0.1),
         query=QueryConfig(segment_length=20, num_candidates=64, chunk_size=_CHUNK),
         # 2048 x 20 = 40,960 env steps a cycle: 60 cycles are 2.5M, past the 2.1M at which
         # true-reward PPO reached 1000 on one H100.
