@@ -9,7 +9,8 @@ reward's maximum over positions lies near the goal: both at under half the start
 History: with the preset's earlier KL weight 1 the moved goal's peak was 0.54-1.89 from it over
 11 runs (3 over the bound; CI failed on one, 1.89: a near-linear ridge peaking off the visited
 region). With KL weight 0.1 (2026-12-17, 2 cores): default goal final distance 0.06, peak 0.10;
-moved goal final 0.45 / 0.04 / 0.11, peak 0.45 / 0.00 / 0.14 (seeds 0-2, vmapped).
+moved goal final 0.45 / 0.04 / 0.11, peak 0.45 / 0.00 / 0.14 (seeds 0-2, vmapped); default goal
+with seeds 0-3 vmapped: final 0.00-0.14, peak 0.00-0.14 (bound 1.06).
 """
 
 import dataclasses
