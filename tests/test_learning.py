@@ -40,7 +40,7 @@ def _learn(goal, seeds=(0,)):
   cycle = make_cycle(env, pre.rl, optimizer, loop, pre.reward, query)
   _, x = grid_inputs(env, 61)
   keys = jax.vmap(lambda s: jax.random.split(jax.random.PRNGKey(s), 3))(jnp.asarray(seeds))
-  if len(seeds) == 1:
+  if len(seeds) == 1:  # one seed alone: ``run``'s program, not a batch of one (other floats)
     state, _ = jax.jit(cycle.run)(cycle.init(keys[0, 0]),
                                   jax.random.split(keys[0, 1], loop.num_cycles))
     states = jax.tree.map(lambda v: v[None], state)
