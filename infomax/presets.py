@@ -122,7 +122,10 @@ _PRESETS = {
         # return -77.9 and -73.1 at cycle 100 against -83.5; eval -64.7 / -55.3), seed 2 did not
         # (-89.5; eval -62.3) (2026-12-13, experiments/README.md).
         loop=LoopConfig(num_cycles=100, label_budget=400, label_every=5, explore_fraction=0.5),
-        reward=dataclasses.replace(_REWARD, normalize_inputs=True),
+        # KL weight 0.1 as on point_nav and pendulum: on the CPU (3 seeds, same keys) infogain
+        # ended at -55.3 against -81.6 for random with 0.1, and against -73.0 (infogain) / -75.8
+        # (random) with the full KL (5 seeds) (2026-12-17, experiments/README.md).
+        reward=dataclasses.replace(_REWARD, normalize_inputs=True, kl_weight=0.1),
         query=QueryConfig(segment_length=25, num_candidates=64, chunk_size=_CHUNK),
         # 2048 x 50 x 4 = 409,600 env steps a cycle. True-reward PPO reached -42 at 21.3M on one
         # H100, but the preference run with the settings above was still rising at 60 cycles
