@@ -20,6 +20,12 @@ from infomax.config import (LoopConfig, NetworkConfig, PPOConfig, QueryConfig, R
 # the mean reached the goal region. ``--policy-reward sample`` restores the seed's choice.
 _REWARD = RewardConfig(policy_reward="mean")
 
+# The BNN's KL weight (a tempered ELBO) on point_nav, pendulum and reacher: with the full KL of
+# ~4,500 weights against at most a few hundred labels the posterior mean stayed near a linear
+# function of the input (on point_nav a ridge whose peak left the visited region). Each preset
+# below gives its own evidence; hopper keeps 1 (not measured).
+_KL_WEIGHT = 0.1
+
 # Pairs scored at once in a labelling round (2016 pairs of 64 candidates). 1024 held
 # 1024 * 8 samples * |theta| gradient entries, ~840 MiB of temporaries, and on a 2-core CPU made
 # the ranking take 1.7x the CPU time of 16 (7x the wall time on a shared machine; same scores to
@@ -73,13 +79,11 @@ _PRESETS = {
                       reward_scaling=0.1, num_minibatches=4, network=_POINT_NET),
         trpo=TRPOConfig(max_kl=0.02, discounting=0.9, reward_scaling=0.1, network=_POINT_NET),
         loop=LoopConfig(num_cycles=120, label_budget=200, label_every=4),
-        # The seed's reward is -||s - g||: r_hat(o), see RewardConfig.use_action. KL weight 0.1
-        # (a tempered ELBO): with the full KL of ~4,500 weights against at most 200 labels the
-        # posterior mean stayed a near-linear ridge, and its peak over the box lay off the
-        # visited region (1.1-1.9 from the goal in 3 of 11 runs at the moved goal (1, -1.5));
-        # at 0.1 the peak was 0.0-0.36 from it (4 seeds), and Figure 2's final return rose from
-        # -30.7 (infogain) / -31.3 (random) to -17.6 / -17.8 (5 seeds, 2026-12-17).
-        reward=dataclasses.replace(_REWARD, use_action=False, kl_weight=0.1),
+        # The seed's reward is -||s - g||: r_hat(o), see RewardConfig.use_action. With the full
+        # KL the learned reward's peak lay 1.1-1.9 from the goal in 3 of 11 runs at the moved
+        # goal (1, -1.5); at _KL_WEIGHT 0.0-0.36 (4 seeds), and Figure 2's final return rose
+        # from -30.7 (infogain) / -31.3 (random) to -17.6 / -17.8 (5 seeds, 2026-12-17).
+        reward=dataclasses.replace(_REWARD, use_action=False, kl_weight=_KL_WEIGHT),
         query=QueryConfig(segment_length=25, num_candidates=64, chunk_size=_CHUNK),
     ),
     "pendulum": Preset(
@@ -95,9 +99,9 @@ _PRESETS = {
                       reward_scaling=10.0, num_minibatches=32, num_updates_per_batch=4),
         trpo=TRPOConfig(max_kl=0.01, discounting=0.97, reward_scaling=10.0),
         loop=LoopConfig(num_cycles=100, label_budget=400, label_every=5),
-        # KL weight 0.1 as on point_nav: at the half CPU scale (5 seeds, 200 labels) random went
-        # from 982.3 to 989.4 and infogain from 902.6 to 960.4 (not significant; 2026-12-17).
-        reward=dataclasses.replace(_REWARD, kl_weight=0.1),
+        # _KL_WEIGHT: at the half CPU scale (5 seeds, 200 labels) random went from 982.3 to
+        # 989.4 and infogain from 902.6 to 960.4 (not significant; 2026-12-17).
+        reward=dataclasses.replace(_REWARD, kl_weight=_KL_WEIGHT),
         query=QueryConfig(segment_length=20, num_candidates=64, chunk_size=_CHUNK),
         # 2048 x 20 = 40,960 env steps a cycle: 60 cycles are 2.5M, past the 2.1M at which
         # true-reward PPO reached 1000 on one H100.
@@ -122,10 +126,10 @@ _PRESETS = {
         # return -77.9 and -73.1 at cycle 100 against -83.5; eval -64.7 / -55.3), seed 2 did not
         # (-89.5; eval -62.3) (2026-12-13, experiments/README.md).
         loop=LoopConfig(num_cycles=100, label_budget=400, label_every=5, explore_fraction=0.5),
-        # KL weight 0.1 as on point_nav and pendulum: on the CPU (3 seeds, same keys) infogain
-        # ended at -55.3 against -81.6 for random with 0.1, and against -73.0 (infogain) / -75.8
-        # (random) with the full KL (5 seeds) (2026-12-17, experiments/README.md).
-        reward=dataclasses.replace(_REWARD, normalize_inputs=True, kl_weight=0.1),
+        # _KL_WEIGHT: on the CPU (3 seeds, same keys) infogain ended at -55.3 against -81.6 for
+        # random, and against -73.0 (infogain) / -75.8 (random) with the full KL (5 seeds)
+        # (2026-12-17, experiments/README.md).
+        reward=dataclasses.replace(_REWARD, normalize_inputs=True, kl_weight=_KL_WEIGHT),
         query=QueryConfig(segment_length=25, num_candidates=64, chunk_size=_CHUNK),
         # 2048 x 50 x 4 = 409,600 env steps a cycle. True-reward PPO reached -42 at 21.3M on one
         # H100, but the preference run with the settings above was still rising at 60 cycles
