@@ -93,6 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
   a("--merge", nargs="+", default=[], metavar="DIR",
     help="with --replot: first merge these folders' fig2.json into DIR's (runs split over "
          "processes or GPU calls; a later folder's run of the same env and scheme wins)")
+  a("--merge-seeds", action="store_true",
+    help="with --merge: where DIR already holds the env and scheme, append the folder's seeds "
+         "to it (the same settings run from another --seed) instead of replacing it")
   return p
 
 
@@ -254,11 +257,55 @@ def write_outputs(results: dict, out: str) -> None:
 # ---------------------------------------------------------------------------------------------
 
 
-def merge_into(results: dict, other: dict, source: str) -> None:
-  """Adds ``other``'s runs to ``results`` (the same env and scheme: ``other`` wins)."""
+# Per-seed fields of a run: ``returns`` is [S][C+1]; the others are [C][S].
+_SEED_AXIS0 = ("returns",)
+_SEED_AXIS1 = ("train_episode_return", "heldout_accuracy", "return_correlation")
+
+
+def _first_seeds(run: dict) -> list[tuple[int, int]]:
+  """(first seed, seeds) of each vmapped run that a (possibly merged) run holds."""
+  return [tuple(p) for p in run.get("seed_runs", [(run.get("seed", 0), len(run["returns"]))])]
+
+
+def append_seeds(mine: dict, other: dict, name: str) -> dict:
+  """``mine`` with ``other``'s seeds appended: the same scheme and settings run again from
+  another ``--seed`` (its keys are derived from that seed, so the runs are independent).
+
+  Raises:
+    SystemExit: where the settings, the checkpoints or the seeds' ranges differ.
+  """
+  if mine.get("config") != other.get("config"):
+    raise SystemExit(f"--merge-seeds: {name}: the two runs' settings differ; merge them as "
+                     "separate runs (--merge) or rerun with the same options")
+  if mine["labels"] != other["labels"] or mine["cycles"] != other["cycles"]:
+    raise SystemExit(f"--merge-seeds: {name}: the runs' checkpoints differ "
+                     f"({mine['cycles']} against {other['cycles']})")
+  taken = {s for a, n in _first_seeds(mine) for s in range(a, a + n)}
+  theirs = {s for a, n in _first_seeds(other) for s in range(a, a + n)}
+  if taken & theirs:
+    raise SystemExit(f"--merge-seeds: {name}: seeds {sorted(taken & theirs)} are in both runs; "
+                     "a run's --seed must start past the other's seeds")
+  out = dict(mine)
+  for key in _SEED_AXIS0:
+    out[key] = mine[key] + other[key]
+  for key in _SEED_AXIS1:
+    if key in mine:
+      out[key] = [a + b for a, b in zip(mine[key], other[key])]
+  out["seed_runs"] = [list(p) for p in _first_seeds(mine) + _first_seeds(other)]
+  out["wall_s"] = round(mine["wall_s"] + other["wall_s"], 1)
+  out["complete"] = mine.get("complete", True) and other.get("complete", True)
+  return out
+
+
+def merge_into(results: dict, other: dict, source: str, seeds: bool = False) -> None:
+  """Adds ``other``'s runs to ``results``. The same env and scheme: ``other`` wins, or with
+  ``seeds`` its seeds are appended (``append_seeds``)."""
   for env, env_res in other["envs"].items():
     mine = results["envs"].setdefault(env, {"schemes": {}})
-    mine["schemes"].update(env_res.get("schemes", {}))
+    for name, run in env_res.get("schemes", {}).items():
+      if seeds and name in mine["schemes"]:
+        run = append_seeds(mine["schemes"][name], run, f"{env} {name}")
+      mine["schemes"][name] = run
     if "ppo" in env_res:
       mine["ppo"] = env_res["ppo"]
   results.setdefault("merged_from", []).append(
@@ -345,7 +392,7 @@ def main(argv=None) -> int:
       if not os.path.exists(os.path.join(folder, "fig2.json")):
         common.log(f"{folder}: no fig2.json (the run saved nothing), skipped")
         continue
-      merge_into(results, _load(os.path.join(folder, "fig2.json")), folder)
+      merge_into(results, _load(os.path.join(folder, "fig2.json")), folder, args.merge_seeds)
     if args.merge:
       common.save_json(path, results)
     write_outputs(results, args.out)
