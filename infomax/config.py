@@ -460,7 +460,8 @@ def override(cfg, path: str, text: str):
 
   ``path`` may go through nested configs (``"network.min_std"`` on a ``PPOConfig``). The text is
   read as the type of the field's current value (bool, int, float, str; otherwise a Python
-  literal), and the new config validates itself as usual.
+  literal), and the new config validates itself as usual. ``none`` (any case) sets a field
+  whose type admits None (``power_beta: float | None``) to None.
 
   Raises:
     ValueError: for an unknown field (the message lists the valid ones), a value of the wrong
@@ -475,6 +476,16 @@ def override(cfg, path: str, text: str):
     if not dataclasses.is_dataclass(current):
       raise ValueError(f"{type(cfg).__name__}.{head} is not a config with fields (got {rest!r})")
     value = override(current, rest, text)
+  elif text.strip().lower() == "none" and _admits_none(cfg, head):
+    value = None
   else:
     value = _parse_value(text, current, f"{type(cfg).__name__}.{head}")
   return dataclasses.replace(cfg, **{head: value})
+
+
+def _admits_none(cfg, name: str) -> bool:
+  """Whether ``cfg``'s field ``name`` is declared optional (``X | None``)."""
+  import typing
+
+  hint = typing.get_type_hints(type(cfg))[name]
+  return type(None) in typing.get_args(hint)

@@ -26,6 +26,16 @@ _REWARD = RewardConfig(policy_reward="mean")
 # below gives its own evidence; hopper keeps 1 (not measured).
 _KL_WEIGHT = 0.1
 
+# The batch rule on point_nav and pendulum: the first 3 labelling rounds ask random pairs, later
+# rounds draw the batch with probability proportional to the information gain (power
+# acquisition, beta 1) instead of taking the top t. On the CPU (5 seeds, KL weight 0.1; the
+# first 3 budgets equal random's by construction) infogain was at or above random at 8 of 10
+# budgets on point_nav (3 of 10 with top-t) and at 7 of 10 on pendulum (0 of 10; final 989.8
+# against 960.4), none significantly worse. On reacher it was not better (5 of 10 against 5
+# random seeds; one seed fell late), so reacher keeps the seed's top t (2026-12-17,
+# experiments/README.md).
+_POWER_AFTER_RANDOM = dict(power_beta=1.0, random_rounds=3)
+
 # Pairs scored at once in a labelling round (2016 pairs of 64 candidates). 1024 held
 # 1024 * 8 samples * |theta| gradient entries, ~840 MiB of temporaries, and on a 2-core CPU made
 # the ranking take 1.7x the CPU time of 16 (7x the wall time on a shared machine; same scores to
@@ -84,7 +94,8 @@ _PRESETS = {
         # goal (1, -1.5); at _KL_WEIGHT 0.0-0.36 (4 seeds), and Figure 2's final return rose
         # from -30.7 (infogain) / -31.3 (random) to -17.6 / -17.8 (5 seeds, 2026-12-17).
         reward=dataclasses.replace(_REWARD, use_action=False, kl_weight=_KL_WEIGHT),
-        query=QueryConfig(segment_length=25, num_candidates=64, chunk_size=_CHUNK),
+        query=QueryConfig(segment_length=25, num_candidates=64, chunk_size=_CHUNK,
+                          **_POWER_AFTER_RANDOM),
     ),
     "pendulum": Preset(
         # Brax's pendulum pays 1 a step and ends the episode on a fall, so every segment ties
@@ -102,7 +113,8 @@ _PRESETS = {
         # _KL_WEIGHT: at the half CPU scale (5 seeds, 200 labels) random went from 982.3 to
         # 989.4 and infogain from 902.6 to 960.4 (not significant; 2026-12-17).
         reward=dataclasses.replace(_REWARD, kl_weight=_KL_WEIGHT),
-        query=QueryConfig(segment_length=20, num_candidates=64, chunk_size=_CHUNK),
+        query=QueryConfig(segment_length=20, num_candidates=64, chunk_size=_CHUNK,
+                          **_POWER_AFTER_RANDOM),
         # 2048 x 20 = 40,960 env steps a cycle: 60 cycles are 2.5M, past the 2.1M at which
         # true-reward PPO reached 1000 on one H100.
         accelerator_num_envs=2048, accelerator_cycles=60,

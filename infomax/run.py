@@ -203,6 +203,17 @@ def _literal(text: str):
     return text
 
 
+def _batch_rule(query) -> str:
+  """One line for the log: how each labelling round picks its pairs."""
+  if query.scheme == "random":
+    return "random pairs every round"
+  rule = ("the top t by score" if query.power_beta is None
+          else f"drawn with probability proportional to score^{query.power_beta:g} (power batches)")
+  first = (f"random pairs in the first {query.random_rounds} round(s), then "
+           if query.random_rounds else "")
+  return f"{first}{query.scheme}, {rule}"
+
+
 class _Setup:
   """Everything built from the arguments: env, configs and the program (Cycle or Trainer)."""
 
@@ -473,6 +484,8 @@ def main(argv=None) -> int:
     print(f"sizes: {rl.num_envs} envs, {rl.num_iterations} cycles of "
           f"{setup.steps_per_cycle:,} env steps ({setup.sizes} defaults of the {args.env} preset "
           f"unless set on the command line)", flush=True)
+    if setup.query is not None:
+      print(f"queries: {_batch_rule(setup.query)}", flush=True)
   total = rl.num_iterations
   chunk = args.chunk or max(1, total // 20)
   keys = jnp.stack([jax.random.PRNGKey(args.seed + i) for i in range(args.seeds)])

@@ -10,7 +10,10 @@ History: with the preset's earlier KL weight 1 the moved goal's peak was 0.54-1.
 11 runs (3 over the bound; CI failed on one, 1.89: a near-linear ridge peaking off the visited
 region). With KL weight 0.1 (2026-12-17, 2 cores): default goal final distance 0.06, peak 0.10;
 moved goal final 0.45 / 0.04 / 0.11, peak 0.45 / 0.00 / 0.14 (seeds 0-2, vmapped); default goal
-with seeds 0-3 vmapped: final 0.00-0.14, peak 0.00-0.14 (bound 1.06).
+with seeds 0-3 vmapped: final 0.00-0.14, peak 0.00-0.14 (bound 1.06). With the preset's batch
+rule since 2026-12-17 (3 random rounds, then power batches): default goal final 0.30, peak 0.00;
+moved goal final 0.05 / 0.03 / 0.05, peak 0.00 / 0.00 / 0.00; default goal, seeds 0-3 vmapped:
+final 0.01-0.05, peak 0.00.
 """
 
 import dataclasses

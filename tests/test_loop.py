@@ -229,6 +229,11 @@ def test_config_override_reads_the_field_type_and_validates():
   assert override(RewardConfig(), "use_action", "false").use_action is False
   assert override(RewardConfig(), "hidden", "(32, 16)").hidden == (32, 16)
   assert override(QueryConfig(), "num_pairs", "100").num_pairs == 100
+  # An optional field goes back to None (the seed's top t from a preset's power batches).
+  assert override(QueryConfig(power_beta=1.0), "power_beta", "none").power_beta is None
+  assert override(QueryConfig(power_beta=1.0), "power_beta", "None").power_beta is None
+  with pytest.raises(ValueError, match="'none' is not a float"):
+    override(RewardConfig(), "kl_weight", "none")               # not optional
   p = override(PPOConfig(), "network.min_std", "0.05")
   assert p.network.min_std == 0.05 and p.learning_rate == PPOConfig().learning_rate
   with pytest.raises(ValueError, match="no field 'klw'; valid: .*kl_weight"):
