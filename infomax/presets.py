@@ -138,7 +138,7 @@ _PRESETS = {
         # return -77.9 and -73.1 at cycle 100 against -83.5; eval -64.7 / -55.3), seed 2 did not
         # (-89.5; eval -62.3) (2026-12-13, experiments/README.md).
         loop=LoopConfig(num_cycles=100, label_budget=400, label_every=5, explore_fraction=0.5),
-        # _KL_WEIGHT: on the CPU (3 seeds, same keys) infogain ended at -55.3 against -81.6 for
+        # _KL_WEIGHT: on the CPU (5 seeds, same keys) infogain ended at -52.7 against -69.9 for
         # random, and against -73.0 (infogain) / -75.8 (random) with the full KL (5 seeds)
         # (2026-12-17, experiments/README.md).
         reward=dataclasses.replace(_REWARD, normalize_inputs=True, kl_weight=_KL_WEIGHT),
