@@ -151,7 +151,14 @@ _PRESETS = {
         accelerator_num_envs=2048, accelerator_cycles=100,
     ),
     "hopper": Preset(
-        env_overrides={"episode_length": 1000, "action_repeat": 1},
+        # A fall (Brax's unhealthy posture) pays 0 instead of the healthy 1 and restarts the
+        # hopper within its 1000-step episode, as on pendulum: with termination the zero-mean
+        # learned reward can make ending an episode early pay (pendulum's runs, 2026-12-17). With
+        # the true reward at 64 envs x 128k env steps on the CPU (2 seeds) PPO's greedy return
+        # was 2,732 over 1,000 steps (forward speed about 1-1.8), with termination 353 (an
+        # episode ends at the first fall) (2026-12-17, experiments/README.md).
+        env_overrides={"episode_length": 1000, "action_repeat": 1, "fall_penalty": 1.0,
+                       "fall_terminates": False},
         rl=RLConfig(num_envs=256, unroll_length=20, num_iterations=200),
         ppo=PPOConfig(learning_rate=3e-4, entropy_cost=1e-3, discounting=0.97,
                       reward_scaling=1.0, num_minibatches=32, num_updates_per_batch=4),

@@ -194,9 +194,13 @@ def _apply(cfg, items, section: str):
 
 
 def _literal(text: str):
-  """An env override's value: a Python literal where it reads as one, else the string."""
+  """An env override's value: a Python literal where it reads as one (``true`` / ``false`` /
+  ``none`` in any case too, as the other sections read them), else the string."""
   from infomax.config import parse_literal
 
+  words = {"true": True, "false": False, "none": None}
+  if text.strip().lower() in words:
+    return words[text.strip().lower()]
   try:
     return parse_literal(text)
   except ValueError:

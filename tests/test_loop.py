@@ -256,6 +256,8 @@ def test_cli_set_overrides_reach_the_configs_and_bad_ones_exit_2(capsys):
   assert setup.reward.kl_weight == 0.25 and setup.loop.reward_fit_steps == 7
   assert setup.query.num_candidates == 12 and setup.algo_cfg.learning_rate == 5e-4
   assert setup.env_overrides["episode_length"] == 30
+  assert [cli._literal(t) for t in ("false", "True", "none", "0.5", "abc")] == [
+      False, True, None, 0.5, "abc"]
   assert setup.record(args)["reward"]["kl_weight"] == 0.25
   for bad, message in ((["--set", "foo.x=1"], "unknown section 'foo'; valid: env, rl"),
                        (["--set", "reward.kl_weight"], "expected SECTION.FIELD=VALUE"),
