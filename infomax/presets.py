@@ -23,17 +23,20 @@ _REWARD = RewardConfig(policy_reward="mean")
 # The BNN's KL weight (a tempered ELBO) on point_nav, pendulum and reacher: with the full KL of
 # ~4,500 weights against at most a few hundred labels the posterior mean stayed near a linear
 # function of the input (on point_nav a ridge whose peak left the visited region). Each preset
-# below gives its own evidence; hopper keeps 1 (not measured).
+# below gives its own evidence. Hopper keeps 1: at 0.1 random rose (1,921 to 2,017) and infogain
+# did not (2,032 to 1,995), at or above random at 6 of 10 budgets instead of 8 (CPU, 5 seeds,
+# half the preset's size; none significant; 2026-12-17, experiments/README.md).
 _KL_WEIGHT = 0.1
 
 # The batch rule on point_nav and pendulum: the first 3 labelling rounds ask random pairs, later
 # rounds draw the batch with probability proportional to the information gain (power
-# acquisition, beta 1) instead of taking the top t. On the CPU (5 seeds, KL weight 0.1; the
-# first 3 budgets equal random's by construction) infogain was at or above random at 8 of 10
-# budgets on point_nav (3 of 10 with top-t) and at 7 of 10 on pendulum (0 of 10; final 989.8
-# against 960.4), none significantly worse. On reacher it was not better (5 of 10 against 5
-# random seeds; one seed fell late), so reacher keeps the seed's top t (2026-12-17,
-# experiments/README.md).
+# acquisition, beta 1) instead of taking the top t. On the CPU (5 seeds, KL weight 0.1; equal
+# to random's by construction: pendulum's first 3 budgets, point_nav's first) infogain was at
+# or above random at 8 of 10 budgets on point_nav (3 of 10 with top-t) and at 7 of 10 on
+# pendulum (0 of 10; final 989.8 against 960.4), none significantly worse. On reacher it was
+# not better (5 of 10 against 5 random seeds; one seed fell late), and on hopper worse (3 of 10
+# at KL weight 0.1, against 8 of 10 with top t at 1), so those keep the seed's top t
+# (2026-12-17, experiments/README.md).
 _POWER_AFTER_RANDOM = dict(power_beta=1.0, random_rounds=3)
 
 # Pairs scored at once in a labelling round (2016 pairs of 64 candidates). 1024 held
