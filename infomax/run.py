@@ -193,14 +193,17 @@ def _apply(cfg, items, section: str):
   return cfg
 
 
+_WORDS = {"true": True, "false": False, "none": None}
+
+
 def _literal(text: str):
   """An env override's value: a Python literal where it reads as one (``true`` / ``false`` /
   ``none`` in any case too, as the other sections read them), else the string."""
   from infomax.config import parse_literal
 
-  words = {"true": True, "false": False, "none": None}
-  if text.strip().lower() in words:
-    return words[text.strip().lower()]
+  word = text.strip().lower()
+  if word in _WORDS:
+    return _WORDS[word]
   try:
     return parse_literal(text)
   except ValueError:
