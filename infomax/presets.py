@@ -33,10 +33,11 @@ _KL_WEIGHT = 0.1
 # acquisition, beta 1) instead of taking the top t. On the CPU (5 seeds, KL weight 0.1; equal
 # to random's by construction: pendulum's first 3 budgets, point_nav's first) infogain was at
 # or above random at 8 of 10 budgets on point_nav (3 of 10 with top-t) and at 7 of 10 on
-# pendulum (0 of 10; final 989.8 against 960.4), none significantly worse. On reacher it was
-# not better (5 of 10 against 5 random seeds; one seed fell late), and on hopper worse (3 of 10
-# at KL weight 0.1, against 8 of 10 with top t at 1), so those keep the seed's top t
-# (2026-12-17, experiments/README.md).
+# pendulum (0 of 10; final 989.8 against 960.4), none significantly worse. With 10 seeds
+# (2026-12-18): point_nav 4 of 10 (top t 2 of 10, significantly worse at 99 labels), pendulum
+# 7 of 10, both level with random at the end. On reacher it was not better (5 of 10 against 5
+# random seeds; one seed fell late), and on hopper worse (3 of 10 at KL weight 0.1, against 8
+# of 10 with top t at 1), so those keep the seed's top t (experiments/README.md).
 _POWER_AFTER_RANDOM = dict(power_beta=1.0, random_rounds=3)
 
 # Pairs scored at once in a labelling round (2016 pairs of 64 candidates). 1024 held
