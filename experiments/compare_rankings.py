@@ -35,6 +35,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import common  # noqa: E402
+from infomax.loop import reward_view  # noqa: E402
 from infomax.query import make_query_selector  # noqa: E402
 from infomax.rollout import collect  # noqa: E402
 
@@ -46,17 +47,6 @@ def _rank(v: np.ndarray) -> np.ndarray:
 def spearman(a: np.ndarray, b: np.ndarray) -> float:
   """Rank correlation (ties broken by order; the scores here are continuous)."""
   return float(np.corrcoef(_rank(np.asarray(a)), _rank(np.asarray(b)))[0, 1])
-
-
-def reward_view(data, state, reward_cfg):
-  """The rollout as the loop's reward model sees it (``infomax.loop.make_cycle``'s view)."""
-  if reward_cfg.normalize_inputs:
-    data = data._replace(obs=(data.obs - state.feature_norm.mean) / state.feature_norm.std)
-  if reward_cfg.hidden_obs:
-    data = data._replace(obs=data.obs.at[..., list(reward_cfg.hidden_obs)].set(0.0))
-  if not reward_cfg.use_action:
-    data = data._replace(action=jnp.zeros_like(data.action))
-  return data
 
 
 def pair_features(reward_model, params, features, true_return, idx, key, num_samples):
@@ -153,7 +143,7 @@ def main(argv=None) -> int:
     k_roll, k_prop = jax.random.split(key)
     _, data = collect(built.env, lambda o, k: built.optimizer.act(state.policy, o, k), state.env,
                       k_roll, built.rl.unroll_length)
-    return sel.propose(reward_view(data, state, built.reward), k_prop)
+    return sel.propose(reward_view(data, state.feature_norm, built.reward), k_prop)
 
   score_ig = jax.jit(sel.score_segments)
   score_mi = jax.jit(bald_sel.score_segments)

@@ -198,6 +198,19 @@ def labels_per_round(cfg: LoopConfig) -> np.ndarray:
   return out
 
 
+def reward_view(data, norm: FeatureNorm, reward_cfg: RewardConfig):
+  """The rollout as the reward model sees it: observations standardised by ``norm`` if
+  ``reward_cfg.normalize_inputs``, ``reward_cfg.hidden_obs`` entries zeroed, actions zeroed
+  unless ``reward_cfg.use_action``. Shapes as ``data``'s."""
+  if reward_cfg.normalize_inputs:
+    data = data._replace(obs=(data.obs - norm.mean) / norm.std)
+  if reward_cfg.hidden_obs:
+    data = data._replace(obs=data.obs.at[..., list(reward_cfg.hidden_obs)].set(0.0))
+  if reward_cfg.use_action:
+    return data
+  return data._replace(action=jnp.zeros_like(data.action))
+
+
 def _pearson(x: jax.Array, y: jax.Array) -> jax.Array:
   xc, yc = x - x.mean(), y - y.mean()
   return jnp.sum(xc * yc) / jnp.sqrt(jnp.sum(xc**2) * jnp.sum(yc**2) + 1e-12)
@@ -241,17 +254,6 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
   reward_model = make_reward_model(reward_cfg, feature_size)
   policy_reward: PolicyReward = make_policy_reward(reward_model, reward_cfg)
 
-  def reward_view(data, norm: FeatureNorm):
-    """The rollout as the reward model sees it: observations standardised by ``norm`` if
-    ``reward_cfg.normalize_inputs``, ``reward_cfg.hidden_obs`` entries zeroed, actions zeroed
-    unless ``reward_cfg.use_action``."""
-    if reward_cfg.normalize_inputs:
-      data = data._replace(obs=(data.obs - norm.mean) / norm.std)
-    if reward_cfg.hidden_obs:
-      data = data._replace(obs=data.obs.at[..., list(reward_cfg.hidden_obs)].set(0.0))
-    if reward_cfg.use_action:
-      return data
-    return data._replace(action=jnp.zeros_like(data.action))
   selector = make_query_selector(query_cfg, reward_cfg)
   # The first ``random_rounds`` rounds ask uniformly random pairs (QueryConfig.random_rounds).
   warmup = (make_query_selector(dataclasses.replace(query_cfg, scheme="random", power_beta=None,
@@ -292,7 +294,7 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
     n = schedule[cycle // loop.label_every]
     if explore_envs:
       data = explore(state, data, jax.random.fold_in(keys.propose, 1))
-    candidates = selector.propose(reward_view(data, state.feature_norm), keys.propose)
+    candidates = selector.propose(reward_view(data, state.feature_norm, reward_cfg), keys.propose)
     if warmup is None:
       query = selector.select(state.reward.params, state.label_model, candidates, keys.select)
     else:
@@ -353,7 +355,7 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
                               keys.roll, rl.unroll_length, record_qpos=record_qpos)
     feature_norm = (take_feature_norm(state.feature_norm, data.obs)
                     if reward_cfg.normalize_inputs else state.feature_norm)
-    seen = reward_view(data, feature_norm)
+    seen = reward_view(data, feature_norm, reward_cfg)
     reward, reward_norm = policy_reward.reward(state.reward.params, state.reward_norm, seen.obs,
                                                seen.action, keys.reward)
     policy, policy_metrics = optimizer.update(state.policy, data._replace(qpos=None), reward,
