@@ -37,7 +37,9 @@ _KL_WEIGHT = 0.1
 # (2026-12-18): point_nav 4 of 10 (top t 2 of 10, significantly worse at 99 labels), pendulum
 # 7 of 10, both level with random at the end. On reacher it was not better (5 of 10 against 5
 # random seeds; one seed fell late), and on hopper worse (3 of 10 at KL weight 0.1, against 8
-# of 10 with top t at 1), so those keep the seed's top t (experiments/README.md).
+# of 10 with top t at 1), so those keep the seed's top t (experiments/README.md). Hopper's top t
+# with 10 seeds (2026-12-18): 4 of 10 at half size, 7 of 8 at the full CPU preset, none
+# significant.
 _POWER_AFTER_RANDOM = dict(power_beta=1.0, random_rounds=3)
 
 # Pairs scored at once in a labelling round (2016 pairs of 64 candidates). 1024 held
