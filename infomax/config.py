@@ -223,7 +223,7 @@ class LoopConfig:
 # ---------------------------------------------------------------------------------------------
 # Reward models (infomax.reward)
 
-REWARD_MODELS = ("bnn", "mlp", "ensemble")
+REWARD_MODELS = ("bnn", "mlp", "ensemble", "laplace")
 POLICY_REWARD_MODES = ("mean", "sample")
 
 
@@ -232,7 +232,9 @@ class RewardConfig:
   """The learned reward r_hat(o, a): model, prior, training and the reward handed to RL."""
 
   model: str = "bnn"
-  """bnn (mean-field Bayesian network, the method), mlp or ensemble (the baselines)."""
+  """bnn (mean-field Bayesian network, the method), mlp or ensemble (the baselines), or laplace
+  (a Bayesian last layer: MAP features, full-covariance Gaussian output weights,
+  ``reward.laplace``; its predictive spread is data-localised, the mean-field BNN's is not)."""
   hidden: tuple[int, ...] = (64, 64)
   """Hidden layer widths of the reward network (ReLU)."""
   learning_rate: float = 1e-3
@@ -240,15 +242,17 @@ class RewardConfig:
   batch_size: int = 64
   """Labelled pairs per minibatch (drawn with replacement from the buffer's valid labels)."""
   prior_std: float = 0.2
-  """bnn: sigma_p, the prior STANDARD DEVIATION of every weight and bias, p = N(0, sigma_p^2).
-  The seed writes N(0, 0.2) without saying which; we read it as a standard deviation."""
+  """bnn, laplace: sigma_p, the prior STANDARD DEVIATION of every weight and bias,
+  p = N(0, sigma_p^2). The seed writes N(0, 0.2) without saying which; we read it as a standard deviation."""
   init_std: float = 0.01
   """bnn: initial posterior standard deviation softplus(rho_0) of the hidden layers' weights and
   biases; the output layer starts at a tenth of it, so that sampled returns start near 0."""
   num_samples: int = 4
-  """bnn: posterior samples S per loss evaluation and, by default, per ``predict``."""
+  """bnn: posterior samples S per loss evaluation and, by default, per ``predict`` (laplace:
+  per ``predict``)."""
   kl_weight: float = 1.0
-  """bnn: beta in  loss = mean_batch NLL + beta KL(q || p) / |D|;  1 is -ELBO / |D| exactly."""
+  """bnn: beta in  loss = mean_batch NLL + beta KL(q || p) / |D|;  1 is -ELBO / |D| exactly.
+  laplace: the same beta on the prior's log density (MAP) and on its precision."""
   local_reparam: bool = False
   """bnn: sample pre-activations (local reparameterisation) instead of weights in the loss."""
   ensemble_size: int = 5

@@ -34,7 +34,7 @@ def test_labels_per_round_known_answers():
 
 
 def _small_cycle(num_cycles=6, budget=12, scheme="random", top_t=None, normalize_inputs=False,
-                 hidden_obs=(), explore_fraction=0.0, **query_overrides):
+                 hidden_obs=(), explore_fraction=0.0, model="bnn", **query_overrides):
   pre = preset("point_nav")
   env = make_env("point_nav", **pre.env_overrides)
   rl = dataclasses.replace(pre.rl, num_envs=8, unroll_length=20)
@@ -45,7 +45,7 @@ def _small_cycle(num_cycles=6, budget=12, scheme="random", top_t=None, normalize
   top_t = top_t or int(labels_per_round(loop).max())
   query = QueryConfig(scheme=scheme, segment_length=10, num_candidates=16, top_t=top_t,
                       num_samples=2, **query_overrides)
-  return make_cycle(env, rl, opt, loop, RewardConfig(batch_size=8, num_samples=2,
+  return make_cycle(env, rl, opt, loop, RewardConfig(model=model, batch_size=8, num_samples=2,
                                                     normalize_inputs=normalize_inputs,
                                                     hidden_obs=hidden_obs), query)
 
@@ -105,6 +105,24 @@ def test_hidden_obs_and_exploration_candidates():
   # probability ~1e-9, so a small segment is one of the branch's.
   small = (np.abs(seg[..., 2:]) <= 0.2 + 1e-6).all(axis=(1, 2))
   assert small.any(), small
+
+
+def test_cycle_with_the_bayesian_last_layer():
+  # RewardConfig.model="laplace" with its closed-form information gain: two rounds of 4 labels
+  # in one program; the output weights' covariance is refitted after each fit, so it ends
+  # narrower than the prior (every labelled direction shrinks it) and still positive definite.
+  from infomax.reward.laplace import prior_precision
+
+  cycle = _small_cycle(num_cycles=4, budget=8, scheme="infogain", model="laplace")
+  state = cycle.init(jax.random.PRNGKey(0))
+  final, metrics = jax.jit(cycle.run)(state, jax.random.split(jax.random.PRNGKey(1), 4))
+  assert int(final.labels.count) == 8
+  cov = np.asarray(final.reward.params.scale @ final.reward.params.scale.T, np.float64)
+  prior_var = 1.0 / prior_precision(0.2, 1.0)
+  eig = np.linalg.eigvalsh(cov)
+  assert eig.min() > 0 and eig.max() <= prior_var * (1 + 1e-4)
+  assert eig.min() < 0.5 * prior_var, eig.min()
+  assert np.isfinite(np.asarray(metrics["reward_loss"][::2])).all()
 
 
 def test_random_rounds_ask_random_pairs_then_the_scheme():

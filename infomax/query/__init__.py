@@ -8,6 +8,8 @@
   sample, grad d = G(sigma^i) - G(sigma^j), instead of one per pair; for the second-order
   estimator each pair's KL is then an S x S quadratic form in one Gram matrix of all m S
   gradients (``method="gram"``).
+- ``laplace_gain``: the same one-step expected KL on the Bayesian last layer
+  (``reward.laplace``), in closed form: a rank-one Newton update of a full-covariance Gaussian.
 - ``bald``: the exact mutual information I(mu; theta) from posterior samples
   (``bald_segments``: from the segments' returns); ``bald_members``: the same with an
   ensemble's members as equally weighted particles, where it is exactly the expected KL of the
@@ -43,8 +45,11 @@ from infomax.query.info_gain import (InfoGainTerms, gradient_step_kl, info_gain,
                                      info_gain_reference, info_gain_segments, info_gain_terms,
                                      info_gain_terms_from_noise, info_gain_terms_from_segments,
                                      info_gain_terms_segments, kl_hessian_diag, second_order_kl)
+from infomax.query.laplace_gain import (laplace_gain, laplace_gain_reference,
+                                        laplace_gain_segments, rank_one_kls)
 from infomax.query.label_model import (LEFT_OUTCOME, NUM_OUTCOMES, RIGHT_OUTCOME, TIE_OUTCOME,
-                                       LabelModel, fit_label_model, fit_log_tie,
+                                       LabelModel, fit_label_model,
+                                       fit_label_model_particles, fit_log_tie,
                                        index_difference, init_label_model, label_outcomes,
                                        outcome_log_probs, outcome_scores, predicted_return,
                                        predictive_log_probs, return_difference,
@@ -58,14 +63,15 @@ __all__ = [
     "bald_members_segments", "bald_segments",
     "cut_segments", "ensemble_disagreement", "ensemble_disagreement_segments", "epig",
     "epig_segments",
-    "fit_label_model", "fit_log_tie", "gather_pairs", "gradient_step_kl", "index_difference",
+    "fit_label_model", "fit_label_model_particles", "fit_log_tie", "gather_pairs", "gradient_step_kl", "index_difference",
     "info_gain", "info_gain_reference", "info_gain_segments", "info_gain_terms",
     "info_gain_terms_from_noise", "info_gain_terms_from_segments", "info_gain_terms_segments",
-    "init_label_model", "kl_hessian_diag", "label_outcomes", "make_query_selector",
+    "init_label_model", "kl_hessian_diag", "laplace_gain", "laplace_gain_reference",
+    "laplace_gain_segments", "label_outcomes", "make_query_selector",
     "mutual_information", "num_all_pairs", "outcome_log_probs", "outcome_scores",
     "pair_indices", "perturb", "posterior_noise", "power_scores", "predicted_return", "predictive_information",
     "predictive_log_probs",
-    "random_scores", "return_difference", "return_differences", "second_order_kl",
+    "random_scores", "rank_one_kls", "return_difference", "return_differences", "second_order_kl",
     "segment_returns", "select_diverse", "select_top", "target_subset", "tie_log_likelihood",
     "unrank_pairs",
 ]

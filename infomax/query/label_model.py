@@ -243,7 +243,16 @@ def fit_label_model(q: bnn.MeanField, buffer: LabelBuffer, key: PRNGKey, *, num_
   Returns:
     The fitted ``LabelModel``.
   """
-  thetas = perturb(q, posterior_noise(q, key, num_samples))
+  return fit_label_model_particles(perturb(q, posterior_noise(q, key, num_samples)), buffer,
+                                   log_tie_min=log_tie_min, log_tie_max=log_tie_max,
+                                   num_steps=num_steps, chunk_size=chunk_size)
+
+
+def fit_label_model_particles(thetas: networks.Params, buffer: LabelBuffer, *,
+                              log_tie_min: float, log_tie_max: float, num_steps: int,
+                              chunk_size: int = 1024) -> LabelModel:
+  """``fit_label_model`` with the posterior given as S parameter draws (leading axis [S] on
+  every leaf): BNN samples, or ``reward.laplace.sample_params``' networks."""
   pairs = jnp.stack([buffer.seg1, buffer.seg2], axis=1)  # [N, 2, T, D]
   diffs = map_pairs(lambda pair: return_differences(thetas, pair), pairs, chunk_size).T
   psi = fit_log_tie(diffs, label_outcomes(buffer.mu), buffer.valid, log_tie_min=log_tie_min,

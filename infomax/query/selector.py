@@ -24,13 +24,15 @@ from infomax.query.baselines import (ensemble_disagreement, ensemble_disagreemen
                                      random_scores)
 from infomax.query.epig import epig, epig_segments
 from infomax.query.info_gain import info_gain, info_gain_segments
+from infomax.query.laplace_gain import laplace_gain, laplace_gain_segments
 from infomax.query.posterior import perturb, posterior_noise
+from infomax.reward import laplace
 from infomax.reward.buffer import LabelBuffer
 from infomax.types import PRNGKey, Transition
 
-_SCHEME_MODELS = {"infogain": ("bnn",), "bald": ("bnn", "ensemble"),
-                  "epig": ("bnn", "ensemble"), "ensemble": ("ensemble",),
-                  "random": ("bnn", "mlp", "ensemble")}
+_SCHEME_MODELS = {"infogain": ("bnn", "laplace"), "bald": ("bnn", "ensemble", "laplace"),
+                  "epig": ("bnn", "ensemble", "laplace"), "ensemble": ("ensemble",),
+                  "random": ("bnn", "mlp", "ensemble", "laplace")}
 
 
 class Candidates(NamedTuple):
@@ -71,12 +73,13 @@ class Query(NamedTuple):
 
 class QuerySelector(NamedTuple):
   """Query selection as pure, jit-compatible functions. ``params`` is the reward model's
-  ``RewardState.params``: a ``MeanField`` (bnn) or member-stacked ``Params`` (ensemble).
+  ``RewardState.params``: a ``MeanField`` (bnn), member-stacked ``Params`` (ensemble) or a
+  ``LastLayer`` (laplace).
 
   Attributes:
     init_label_model: ``() -> LabelModel`` with psi = ``cfg.log_tie_min`` (no ties yet).
     fit_label_model: ``(params, buffer, key) -> LabelModel``: psi by maximum likelihood on the
-      buffer's labels (bnn schemes; the initial model otherwise).
+      buffer's labels (bnn and laplace; the initial model otherwise).
     propose: ``(rollout Transition[T_roll, B], key) -> Candidates``: m segments and N pairs.
     score: ``(params, label_model, pairs [N, 2, T, D], key) -> [N]``, higher is more worth a label.
     score_segments: ``(params, label_model, segments [m, T, D], index [N, 2], key) -> [N]``: the
@@ -98,8 +101,9 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
   """Builds the query scheme ``cfg.scheme`` for a reward model ``reward_cfg.model``.
 
   Raises:
-    ValueError: if the scheme needs another reward model (infogain: bnn; bald and epig: bnn, or
-      the ensemble's members as particles; ensemble: ensemble; random: any).
+    ValueError: if the scheme needs another reward model (infogain: bnn, or laplace in closed
+      form, ``query.laplace_gain``; bald and epig: bnn, laplace, or the ensemble's members as
+      particles; ensemble: ensemble; random: any).
   """
   allowed = _SCHEME_MODELS[cfg.scheme]
   if reward_cfg.model not in allowed:
@@ -110,11 +114,16 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
     return lm.init_label_model(cfg.log_tie_min)
 
   def fit_label_model(params, buffer, key):
-    if reward_cfg.model != "bnn":
-      return init_label_model()
-    return lm.fit_label_model(params, buffer, key, num_samples=cfg.num_samples,
-                              log_tie_min=cfg.log_tie_min, log_tie_max=cfg.log_tie_max,
-                              num_steps=cfg.tie_fit_steps, chunk_size=cfg.chunk_size)
+    if reward_cfg.model == "bnn":
+      return lm.fit_label_model(params, buffer, key, num_samples=cfg.num_samples,
+                                log_tie_min=cfg.log_tie_min, log_tie_max=cfg.log_tie_max,
+                                num_steps=cfg.tie_fit_steps, chunk_size=cfg.chunk_size)
+    if reward_cfg.model == "laplace":
+      return lm.fit_label_model_particles(
+          laplace.sample_params(params, key, cfg.num_samples), buffer,
+          log_tie_min=cfg.log_tie_min, log_tie_max=cfg.log_tie_max, num_steps=cfg.tie_fit_steps,
+          chunk_size=cfg.chunk_size)
+    return init_label_model()
 
   def propose(rollout, key):
     k_segments, k_pairs = jax.random.split(key)
@@ -124,10 +133,13 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
     return Candidates(segments=segments, pairs=pairs)
 
   def particles(params, key):
-    """The parameter draws bald and epig average over: the ensemble's members, or S samples
-    theta_s ~ q of the BNN (``posterior.posterior_noise`` with ``key``)."""
+    """The parameter draws bald and epig average over: the ensemble's members, S samples
+    theta_s ~ q of the BNN (``posterior.posterior_noise`` with ``key``), or S networks with
+    heads w_s ~ q of the last layer (``laplace.sample_params``)."""
     if reward_cfg.model == "ensemble":
       return params
+    if reward_cfg.model == "laplace":
+      return laplace.sample_params(params, key, cfg.num_samples)
     return perturb(params, posterior_noise(params, key, cfg.num_samples))
 
   def score(params, label_model, pairs, key):
@@ -135,6 +147,8 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
       k_theta, k_target = jax.random.split(key)
       return epig(particles(params, k_theta), pairs, k_target, label_model.log_tie,
                   num_targets=cfg.num_targets, chunk_size=cfg.chunk_size)
+    if cfg.scheme == "infogain" and reward_cfg.model == "laplace":
+      return laplace_gain(params, pairs, key, label_model.log_tie, num_samples=cfg.num_samples)
     if cfg.scheme == "infogain":
       return info_gain(params, pairs, key, label_model.log_tie, num_samples=cfg.num_samples,
                        step_size=cfg.step_size, estimator=cfg.estimator,
@@ -152,6 +166,9 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
       return epig_segments(particles(params, k_theta), segments, index, k_target,
                            label_model.log_tie, num_targets=cfg.num_targets,
                            chunk_size=cfg.chunk_size)
+    if cfg.scheme == "infogain" and reward_cfg.model == "laplace":
+      return laplace_gain_segments(params, segments, index, key, label_model.log_tie,
+                                   num_samples=cfg.num_samples)
     if cfg.scheme == "infogain":
       return info_gain_segments(params, segments, index, key, label_model.log_tie,
                                 num_samples=cfg.num_samples, step_size=cfg.step_size,

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import optax
 
 from infomax.config import RewardConfig
-from infomax.reward import bnn, ensemble, mlp, networks
+from infomax.reward import bnn, ensemble, laplace, mlp, networks
 from infomax.reward.buffer import LabelBuffer, PairBatch, sample_batch
 from infomax.reward.train import RewardState, make_fit, make_update, no_bootstrap_keys
 from infomax.types import PRNGKey
@@ -25,20 +25,24 @@ class RewardModel(NamedTuple):
   Attributes:
     init: ``init(key) -> RewardState``.
     predict: ``predict(params, x, key, num_samples=None) -> rewards [S, ...]``: S posterior
-      samples (bnn; S = ``num_samples`` or ``cfg.num_samples``), the K members (ensemble; the
+      samples (bnn, laplace; S = ``num_samples`` or ``cfg.num_samples``), the K members (ensemble; the
       key is unused and S must be K), or the one network repeated (mlp). ``num_samples`` is
       static.
     mean: ``mean(params, x) -> rewards [...]``: the point prediction: r_hat(x; mu) (bnn, see
-      ``bnn.mean_reward``), the members' mean (ensemble), the network (mlp).
+      ``bnn.mean_reward``), the members' mean (ensemble), the network (mlp), the MAP network
+      with the posterior-mean head (laplace).
     sample: ``sample(params, x, key) -> rewards [...]``: one draw of the reward function,
       shared by all of ``x``: theta ~ q (bnn), a uniformly drawn member (ensemble), the network
-      (mlp).
+      (mlp), w ~ N(m, Sigma) on the MAP features (laplace).
     loss: ``loss(params, batch, key, num_data) -> (loss, metrics)``: the training loss on a
       minibatch from ``draw_batch`` (for the ensemble, [K, B, ...], one per member); ``num_data``
-      is |D|. bnn: ``bnn.elbo_loss``; mlp: ``mlp.mle_loss``; ensemble: ``ensemble.ensemble_loss``.
+      is |D|. bnn: ``bnn.elbo_loss``; mlp: ``mlp.mle_loss``; ensemble: ``ensemble.ensemble_loss``;
+      laplace: ``laplace.map_loss``.
     update: ``update(state, batch, key, num_data) -> (state, metrics)``: one Adam step on ``loss``.
     fit: ``fit(state, buffer, key, num_steps) -> (state, metrics)``: ``num_steps`` (static)
-      minibatch steps over the buffer's valid labels, a ``lax.scan``; metrics [num_steps].
+      minibatch steps over the buffer's valid labels, a ``lax.scan``; metrics [num_steps]. For
+      laplace the output weights' covariance is then refitted on the whole buffer
+      (``laplace.posterior_scale``).
     draw_batch: ``draw_batch(state, buffer, key) -> PairBatch``, the minibatch sampler of ``fit``.
     num_samples: the S that ``predict`` returns by default.
   """
@@ -65,6 +69,7 @@ class _Parts(NamedTuple):
   slot_weights: Callable  # (state, buffer) -> per-slot sampling weights or None, once per fit
   draw: Callable  # (weights, buffer, key) -> PairBatch
   num_samples: int
+  finish: Callable = lambda state, buffer: state  # (state, buffer) -> state, after each fit
 
 
 def _state(params, optimizer, bootstrap_keys) -> RewardState:
@@ -164,7 +169,34 @@ def _make_ensemble(cfg: RewardConfig, input_size: int, optimizer):
   return _Parts(init, predict, mean, sample, loss, slot_weights, draw, k_members)
 
 
-_BUILDERS = {"bnn": _make_bnn, "mlp": _make_mlp, "ensemble": _make_ensemble}
+def _make_laplace(cfg: RewardConfig, input_size: int, optimizer):
+  def init(key):
+    q = laplace.init_last_layer(key, input_size, cfg.hidden, prior_std=cfg.prior_std,
+                                kl_weight=cfg.kl_weight)
+    return _state(q, optimizer, no_bootstrap_keys())
+
+  def predict(params, x, key, num_samples=None):
+    return laplace.predict(params, x, key, num_samples or cfg.num_samples)
+
+  def sample(params, x, key):
+    return laplace.predict(params, x, key, 1)[0]
+
+  def loss(params, batch, key, num_data):
+    del key
+    return laplace.map_loss(params, batch, num_data, prior_std=cfg.prior_std,
+                            kl_weight=cfg.kl_weight)
+
+  def finish(state, buffer):
+    scale = laplace.posterior_scale(state.params.net, buffer, prior_std=cfg.prior_std,
+                                    kl_weight=cfg.kl_weight)
+    return state._replace(params=state.params._replace(scale=scale))
+
+  return _Parts(init, predict, laplace.mean_reward, sample, loss, *_uniform(cfg),
+                cfg.num_samples, finish)
+
+
+_BUILDERS = {"bnn": _make_bnn, "mlp": _make_mlp, "ensemble": _make_ensemble,
+             "laplace": _make_laplace}
 
 
 def make_reward_model(cfg: RewardConfig, input_size: int) -> RewardModel:
@@ -186,10 +218,15 @@ def make_reward_model(cfg: RewardConfig, input_size: int) -> RewardModel:
   parts = _BUILDERS[cfg.model](cfg, int(input_size), optimizer)
   update = make_update(parts.loss, optimizer)
 
+  steps = make_fit(update, parts.draw, parts.slot_weights)
+
   def draw_batch(state: RewardState, buffer: LabelBuffer, key: PRNGKey) -> PairBatch:
     return parts.draw(parts.slot_weights(state, buffer), buffer, key)
 
+  def fit(state: RewardState, buffer: LabelBuffer, key: PRNGKey, num_steps: int):
+    state, metrics = steps(state, buffer, key, num_steps)
+    return parts.finish(state, buffer), metrics
+
   return RewardModel(init=parts.init, predict=parts.predict, mean=parts.mean,
-                     sample=parts.sample, loss=parts.loss, update=update,
-                     fit=make_fit(update, parts.draw, parts.slot_weights), draw_batch=draw_batch,
-                     num_samples=parts.num_samples)
+                     sample=parts.sample, loss=parts.loss, update=update, fit=fit,
+                     draw_batch=draw_batch, num_samples=parts.num_samples)
