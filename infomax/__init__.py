@@ -21,14 +21,17 @@ True-reward RL (``infomax.rl``)
 
 Reward models (``infomax.reward``)
   ``make_reward_model(RewardConfig, input_size) -> RewardModel``: the mean-field Gaussian BNN
-  q(theta; phi) = N(mu, softplus(rho)^2) trained on the ELBO, or the MLP / bootstrap-ensemble
-  baselines, with the Bradley-Terry likelihood P(s1 > s2) = sigmoid(R1 - R2).
+  q(theta; phi) = N(mu, softplus(rho)^2) trained on the ELBO, the MLP / bootstrap-ensemble
+  baselines, or a Bayesian last layer (``model="laplace"``: MAP features phi, output weights
+  w ~ N(m, Sigma) with the full Laplace covariance), with the Bradley-Terry likelihood
+  P(s1 > s2) = sigmoid(R1 - R2).
 
 Query selection (``infomax.query``)
   ``make_query_selector(QueryConfig, RewardConfig) -> QuerySelector``: expected information gain
   sum_mu p(mu) KL(q(phi'_mu) || q(phi)), BALD I(mu; theta), EPIG E_tau I(mu; mu*_tau) (what a
   label tells about the labels of the round's pairs), random, ensemble disagreement; BALD and
-  EPIG also over an ensemble's members as particles; top-t or power-acquisition batches.
+  EPIG also over an ensemble's members as particles; on the last layer, information gain in
+  closed form (a rank-one Newton update of N(m, Sigma)); top-t or power-acquisition batches.
 
 Teachers (``infomax.labelers``)
   ``label(TeacherConfig, true_rewards[t, 2, T], key)``: the seed's oracle and B-Pref's knobs.
@@ -52,13 +55,13 @@ from infomax.loop import Cycle, CycleState, labels_per_round, make_cycle
 from infomax.policy import PolicyOptimizer, PolicyState, make_ppo, make_trpo
 from infomax.presets import Preset, preset
 from infomax.query import QuerySelector, make_query_selector
-from infomax.reward import LabelBuffer, MeanField, RewardModel, make_reward_model
+from infomax.reward import LabelBuffer, LastLayer, MeanField, RewardModel, make_reward_model
 from infomax.rl import RLState, Trainer, evaluate, make_optimizer, make_trainer
 from infomax.rollout import collect, episode_stats
 from infomax.types import Transition
 
 __all__ = [
-    "Cycle", "CycleState", "ENV_NAMES", "Env", "LabelBuffer", "LoopConfig", "MeanField",
+    "Cycle", "CycleState", "ENV_NAMES", "Env", "LabelBuffer", "LastLayer", "LoopConfig", "MeanField",
     "NetworkConfig", "PPOConfig", "PolicyOptimizer", "PolicyState", "Preset", "QueryConfig",
     "QuerySelector", "RLConfig", "RLState", "RewardConfig", "RewardModel", "TRPOConfig",
     "TeacherConfig", "Trainer", "Transition", "collect", "episode_stats", "evaluate", "label",
