@@ -35,6 +35,8 @@ def main(argv=None) -> int:
   p.add_argument("--samples", type=int, default=32, help="posterior samples per map")
   p.add_argument("--query", nargs="*", default=[], metavar="KEY=VALUE",
                  help="QueryConfig overrides, e.g. chunk_size=1 on a CPU")
+  p.add_argument("--reward", nargs="*", default=[], metavar="FIELD=VALUE",
+                 help="RewardConfig overrides, e.g. model=laplace (the Bayesian last layer)")
   p.add_argument("--out", default="experiments/results/fig3")
   args = p.parse_args(argv)
   from fig2_labels_vs_return import parse_query
@@ -42,7 +44,7 @@ def main(argv=None) -> int:
   os.makedirs(args.out, exist_ok=True)
   scale = max(1.0, max(args.labels) / common.preset("point_nav").loop.label_budget)
   spec = common.RunSpec(env="point_nav", scheme=args.scheme, scale=scale,
-                        query=parse_query(args.query))
+                        query=parse_query(args.query), reward=tuple(args.reward))
   built = common.Built(spec)
   common.log(f"point_nav {args.scheme}: {built.loop.label_budget} labels over "
              f"{len(built.per_round)} rounds, snapshots at {args.labels}")
@@ -60,7 +62,7 @@ def main(argv=None) -> int:
   for target in sorted(snaps):
     asked, cycles, state = snaps[target]
     mean, std = common.landscape(built.program.reward_model, state.reward.params, x, key,
-                                 args.samples)
+                                 args.samples, built.reward.model)
     path = common.mode_path(built, state.policy, key)
     corr = float(np.corrcoef(mean, true)[0, 1])
     peak = np.asarray(x)[np.argmax(mean), :2]

@@ -17,6 +17,7 @@ pairs of one round look like: how many distinct segments they use).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 
@@ -27,7 +28,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import common  # noqa: E402
-from infomax.query import bald, candidates as cand, label_model  # noqa: E402
+from infomax.query import candidates as cand, label_model, make_query_selector  # noqa: E402
 from infomax.rollout import collect  # noqa: E402
 
 
@@ -39,13 +40,15 @@ def main(argv=None) -> int:
   p.add_argument("--samples", type=int, default=32, help="posterior samples of the maps")
   p.add_argument("--query", nargs="*", default=[], metavar="KEY=VALUE",
                  help="QueryConfig overrides, e.g. chunk_size=1 on a CPU")
+  p.add_argument("--reward", nargs="*", default=[], metavar="FIELD=VALUE",
+                 help="RewardConfig overrides, e.g. model=laplace (the Bayesian last layer)")
   p.add_argument("--out", default="experiments/results/fig4")
   args = p.parse_args(argv)
   from fig2_labels_vs_return import parse_query
 
   os.makedirs(args.out, exist_ok=True)
   built = common.Built(common.RunSpec(env="point_nav", scheme="infogain",
-                                      query=parse_query(args.query)))
+                                      query=parse_query(args.query), reward=tuple(args.reward)))
   asked, cycles, state = common.snapshots_at_labels(built, args.seed, [args.labels],
                                                     "point_nav infogain")[args.labels]
   sel, q = built.program.selector, built.query
@@ -57,12 +60,13 @@ def main(argv=None) -> int:
   params, psi = state.reward.params, state.label_model
   pairs = cand.gather_pairs(cands.segments.features, cands.pairs)
   ig = np.asarray(jax.jit(sel.score)(params, psi, pairs, k_score))
-  mi = np.asarray(jax.jit(lambda pr, k: bald(params, pr, k, psi.log_tie,
-                                              num_samples=q.num_samples,
-                                              chunk_size=q.chunk_size))(pairs, k_score))
-  # Predicted outcome probabilities under the posterior mean mu, and the true returns.
-  diffs = jax.jit(lambda pr: label_model.return_differences(
-      jax.tree.map(lambda m: m[None], params.mu), pr))(pairs)[0]
+  # BALD with the same posterior draws (the BNN's samples, the last layer's heads).
+  bald_sel = make_query_selector(dataclasses.replace(q, scheme="bald", power_beta=None),
+                                 built.reward)
+  mi = np.asarray(jax.jit(bald_sel.score)(params, psi, pairs, k_score))
+  # Predicted outcome probabilities under the posterior mean, and the true returns.
+  mean_return = lambda seg: built.program.reward_model.mean(params, seg).sum(-1)
+  diffs = jax.jit(lambda pr: mean_return(pr[:, 0]) - mean_return(pr[:, 1]))(pairs)
   probs = np.exp(np.asarray(label_model.outcome_log_probs(diffs, psi.log_tie)))
   true_ret = np.asarray(cands.segments.true_reward.sum(-1))
   idx = np.asarray(cands.pairs)
@@ -81,7 +85,8 @@ def main(argv=None) -> int:
 
   coords, x = common.grid_inputs(built.env)
   n = len(coords)
-  mean, std = common.landscape(built.program.reward_model, params, x, k_map, args.samples)
+  mean, std = common.landscape(built.program.reward_model, params, x, k_map, args.samples,
+                               built.reward.model)
   mean, std = mean.reshape(n, n), std.reshape(n, n)
   goal = np.asarray(built.env.unwrapped.goal)
   seg_xy = np.asarray(cands.segments.features[..., :2])  # [m, T, 2]
