@@ -455,7 +455,8 @@ def test_ensemble_spread_smaller_where_labelled_data_were_seen():
     "2026-12-16, ratio-of-ratios: 1.05-1.31 with the first layer's ReLU hyperplanes spread over "
     "the box (biases -c.w, c uniform in it), 0.98-1.29 starting at the prior width with Adam "
     "3e-2 (local reparameterisation or not); 0.84 at prior std 0.5, where the Spearman "
-    "correlation fell to 0.57-0.77."))
+    "correlation fell to 0.57-0.77. The full-covariance last layer (model='laplace') passes the "
+    "same test: tests/test_laplace.py."))
 def test_bnn_posterior_std_smaller_where_labelled_data_were_seen():
   seen, unseen = _std_seen_unseen("bnn", half_box=True)
   seen_all, unseen_all = _std_seen_unseen("bnn", half_box=False)
