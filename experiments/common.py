@@ -317,12 +317,13 @@ def grid_inputs(env, n: int = 61) -> tuple[np.ndarray, jax.Array]:
   return np.asarray(g), x
 
 
-def landscape(reward_model, params, x: jax.Array, key: jax.Array, num_samples: int = 32,
-              model: str = "bnn") -> tuple[np.ndarray, np.ndarray]:
+def landscape(reward_model, params, x: jax.Array, key: jax.Array,
+              num_samples: int = 32) -> tuple[np.ndarray, np.ndarray]:
   """The seed's Figure 3 normalisation: each posterior sample's reward over the grid is scaled to
   mean 0 and std 1 over the grid ("to consolidate the different reward scales"), then the mean
   and std over samples are taken. Returns (mean, std), [n * n] each."""
-  r = reward_model.predict(params, x, key, num_samples if model in ("bnn", "laplace") else None)
+  r = reward_model.predict(params, x, key,
+                           num_samples if reward_model.posterior_samples else None)
   r = (r - r.mean(-1, keepdims=True)) / (r.std(-1, keepdims=True) + 1e-8)
   return np.asarray(r.mean(0)), np.asarray(r.std(0))
 

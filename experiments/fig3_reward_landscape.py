@@ -62,7 +62,7 @@ def main(argv=None) -> int:
   for target in sorted(snaps):
     asked, cycles, state = snaps[target]
     mean, std = common.landscape(built.program.reward_model, state.reward.params, x, key,
-                                 args.samples, built.reward.model)
+                                 args.samples)
     path = common.mode_path(built, state.policy, key)
     corr = float(np.corrcoef(mean, true)[0, 1])
     peak = np.asarray(x)[np.argmax(mean), :2]

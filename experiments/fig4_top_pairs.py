@@ -85,8 +85,7 @@ def main(argv=None) -> int:
 
   coords, x = common.grid_inputs(built.env)
   n = len(coords)
-  mean, std = common.landscape(built.program.reward_model, params, x, k_map, args.samples,
-                               built.reward.model)
+  mean, std = common.landscape(built.program.reward_model, params, x, k_map, args.samples)
   mean, std = mean.reshape(n, n), std.reshape(n, n)
   goal = np.asarray(built.env.unwrapped.goal)
   seg_xy = np.asarray(cands.segments.features[..., :2])  # [m, T, 2]

@@ -61,7 +61,8 @@ from infomax.rollout import collect, episode_stats
 from infomax.types import Transition
 
 __all__ = [
-    "Cycle", "CycleState", "ENV_NAMES", "Env", "LabelBuffer", "LastLayer", "LoopConfig", "MeanField",
+    "Cycle", "CycleState", "ENV_NAMES", "Env", "LabelBuffer", "LastLayer", "LoopConfig",
+    "MeanField",
     "NetworkConfig", "PPOConfig", "PolicyOptimizer", "PolicyState", "Preset", "QueryConfig",
     "QuerySelector", "RLConfig", "RLState", "RewardConfig", "RewardModel", "TRPOConfig",
     "TeacherConfig", "Trainer", "Transition", "collect", "episode_stats", "evaluate", "label",

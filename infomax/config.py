@@ -243,7 +243,8 @@ class RewardConfig:
   """Labelled pairs per minibatch (drawn with replacement from the buffer's valid labels)."""
   prior_std: float = 0.2
   """bnn, laplace: sigma_p, the prior STANDARD DEVIATION of every weight and bias,
-  p = N(0, sigma_p^2). The seed writes N(0, 0.2) without saying which; we read it as a standard deviation."""
+  p = N(0, sigma_p^2). The seed writes N(0, 0.2) without saying which; we read it as a
+  standard deviation."""
   init_std: float = 0.01
   """bnn: initial posterior standard deviation softplus(rho_0) of the hidden layers' weights and
   biases; the output layer starts at a tenth of it, so that sampled returns start near 0."""

@@ -358,7 +358,7 @@ def _plot_landscape(path, setup, reward_params, goal, key):
   half = setup.env.unwrapped.box_size / 2
   _, x = grid_inputs(setup.env, 61)
   model = setup.program.reward_model
-  r = model.predict(reward_params, x, key, 32 if setup.reward.model in ("bnn", "laplace") else None)
+  r = model.predict(reward_params, x, key, 32 if model.posterior_samples else None)
   r = (r - r.mean(-1, keepdims=True)) / (r.std(-1, keepdims=True) + 1e-8)  # per sample
   mean, std = r.mean(0).reshape(61, 61), r.std(0).reshape(61, 61)
   fig, axes = plt.subplots(1, 2, figsize=(9, 4))

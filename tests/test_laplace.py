@@ -11,7 +11,8 @@ import pytest
 
 from infomax.config import QueryConfig, RewardConfig
 from infomax.query import (laplace_gain, laplace_gain_reference, laplace_gain_segments,
-                           make_query_selector, outcome_log_probs, rank_one_kls)
+                           make_query_selector, outcome_curvature, outcome_log_probs,
+                           rank_one_kls)
 from infomax.query.selector import Candidates
 from infomax.query.candidates import Segments
 from infomax.reward import laplace, make_reward_model
@@ -28,17 +29,17 @@ def test_rank_one_kl_known_answer_in_one_dimension():
   np.testing.assert_allclose(kl, [0.147177, 0.147177, expected_mean_part], rtol=1e-5)
 
 
-def test_hessian_weight_is_each_outcomes_curvature():
+def test_outcome_curvature_is_each_outcomes_curvature():
   d = jnp.array([-3.0, -0.4, 0.0, 1.2, 5.0])
   # Bradley-Terry (psi = -inf): p (1 - p).
   p = jax.nn.sigmoid(d)
-  np.testing.assert_allclose(laplace.hessian_weight(d, jnp.float32(-jnp.inf)), p * (1 - p),
+  np.testing.assert_allclose(outcome_curvature(d, jnp.float32(-jnp.inf)), p * (1 - p),
                              rtol=1e-5)
   # Davidson ties: -d^2 log p(mu | d, psi) / dd^2 by autodiff, the same for all three outcomes.
   psi = jnp.float32(0.3)
   for k in range(3):
     second = jax.vmap(jax.grad(jax.grad(lambda x: outcome_log_probs(x, psi)[k])))(d)
-    np.testing.assert_allclose(laplace.hessian_weight(d, psi), -second, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(outcome_curvature(d, psi), -second, rtol=1e-4, atol=1e-6)
 
 
 @functools.lru_cache(maxsize=None)
@@ -138,8 +139,9 @@ def test_selector_schemes_on_the_last_layer(scheme):
   by_segments(state.params, label_model, segments + 0.01, index, key)
   assert by_segments._cache_size() == 1
   zeros = jnp.zeros(8, jnp.int32)
-  cands = Candidates(segments=Segments(features=segments, true_reward=jnp.zeros(segments.shape[:2]),
-                                       time=zeros, env=zeros), pairs=index)
+  cands = Candidates(segments=Segments(features=segments,
+                                       true_reward=jnp.zeros(segments.shape[:2]), time=zeros,
+                                       env=zeros), pairs=index)
   query = jax.jit(sel.select)(state.params, label_model, cands, key)
   assert query.seg1.shape == (3,) + segments.shape[1:] and bool(query.valid.all())
 

@@ -99,6 +99,20 @@ def outcome_scores(diff: jax.Array, log_tie: jax.Array) -> jax.Array:
   return jnp.stack([0.5 - h, -0.5 - h, -h], axis=-1)
 
 
+def outcome_curvature(diff: jax.Array, log_tie: jax.Array) -> jax.Array:
+  """h(d) = -d^2 log p(mu | d, psi) / dd^2, the same for all three outcomes, [...].
+
+  The Hessian of log p_k in the logits z = (d/2, -d/2, psi) is -(diag(p) - p p^T) whatever k,
+  so h = Var_p(dz/dd) = (p_left + p_right) / 4 - (p_left - p_right)^2 / 4 >= 0; at psi = -inf,
+  p(1 - p) with p = sigmoid(d). The Newton step of ``laplace_gain`` uses it beside
+  ``outcome_scores``.
+  """
+  p = jnp.exp(outcome_log_probs(diff, log_tie))
+  both = p[..., LEFT_OUTCOME] + p[..., RIGHT_OUTCOME]
+  gap = p[..., LEFT_OUTCOME] - p[..., RIGHT_OUTCOME]
+  return jnp.maximum(0.25 * both - 0.25 * jnp.square(gap), 0.0)
+
+
 def predictive_log_probs(diffs: jax.Array, log_tie: jax.Array) -> jax.Array:
   """log p_psi(mu | sigma^1, sigma^2) = log (1/S) sum_s p(mu | d_s, psi).
 

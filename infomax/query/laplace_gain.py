@@ -5,7 +5,7 @@ through d = g^T w, g = Phi(sigma^1) - Phi(sigma^2) [H] (the segments' summed fea
 update on a single label mu is the Newton (Laplace) step of the one-label posterior whose prior
 is q: with c_mu = d log p(mu | d, psi) / dd and h = -d^2 log p(mu | d, psi) / dd^2 at the mean
 difference d_bar = m^T g (``label_model.outcome_scores``; h is the same for every mu,
-``laplace.hessian_weight``),
+``label_model.outcome_curvature``),
 
     Sigma'^-1 = Sigma^-1 + h g g^T,     m'_mu = m + Sigma' g c_mu.
 
@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 
 from infomax.query.info_gain import InfoGainTerms
-from infomax.query.label_model import outcome_scores, predictive_log_probs
+from infomax.query.label_model import outcome_curvature, outcome_scores, predictive_log_probs
 from infomax.reward import laplace
 from infomax.types import PRNGKey
 
@@ -80,7 +80,7 @@ def laplace_gain_terms_segments(q: laplace.LastLayer, segments: jax.Array, index
   d_bar = g @ laplace.head_mean(q)
   returns = phi @ heads.T                                             # [m, S]
   probs = jnp.exp(predictive_log_probs((returns[i] - returns[j]).T, log_tie))  # [N, 3]
-  kls = rank_one_kls(s, laplace.hessian_weight(d_bar, log_tie), outcome_scores(d_bar, log_tie))
+  kls = rank_one_kls(s, outcome_curvature(d_bar, log_tie), outcome_scores(d_bar, log_tie))
   return InfoGainTerms(probs=probs, kls=kls)
 
 
@@ -114,7 +114,7 @@ def laplace_gain_reference(q: laplace.LastLayer, pair: jax.Array, key: PRNGKey,
   cov = q.scale @ q.scale.T
   prec = jnp.linalg.inv(cov)
   d_bar = g @ m
-  h = laplace.hessian_weight(d_bar, log_tie)
+  h = outcome_curvature(d_bar, log_tie)
   cov_new = jnp.linalg.inv(prec + h * jnp.outer(g, g))
   heads = laplace.sample_heads(q, key, num_samples)
   probs = jnp.exp(predictive_log_probs(heads @ g, log_tie))           # [3]

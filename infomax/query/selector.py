@@ -114,16 +114,12 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
     return lm.init_label_model(cfg.log_tie_min)
 
   def fit_label_model(params, buffer, key):
-    if reward_cfg.model == "bnn":
-      return lm.fit_label_model(params, buffer, key, num_samples=cfg.num_samples,
-                                log_tie_min=cfg.log_tie_min, log_tie_max=cfg.log_tie_max,
-                                num_steps=cfg.tie_fit_steps, chunk_size=cfg.chunk_size)
-    if reward_cfg.model == "laplace":
-      return lm.fit_label_model_particles(
-          laplace.sample_params(params, key, cfg.num_samples), buffer,
-          log_tie_min=cfg.log_tie_min, log_tie_max=cfg.log_tie_max, num_steps=cfg.tie_fit_steps,
-          chunk_size=cfg.chunk_size)
-    return init_label_model()
+    if reward_cfg.model not in ("bnn", "laplace"):
+      return init_label_model()
+    return lm.fit_label_model_particles(particles(params, key), buffer,
+                                        log_tie_min=cfg.log_tie_min,
+                                        log_tie_max=cfg.log_tie_max,
+                                        num_steps=cfg.tie_fit_steps, chunk_size=cfg.chunk_size)
 
   def propose(rollout, key):
     k_segments, k_pairs = jax.random.split(key)

@@ -21,7 +21,8 @@ from infomax.reward.ensemble import bootstrap_weights, init_ensemble, predict_me
 from infomax.reward.laplace import LastLayer, map_loss, posterior_scale
 from infomax.reward.mlp import mle_loss
 from infomax.reward.model import RewardModel, make_reward_model
-from infomax.reward.networks import Dense, Params, apply_mlp, init_mlp, reward_inputs
+from infomax.reward.networks import (Dense, Params, apply_mlp, hidden_features, init_mlp,
+                                     reward_inputs)
 from infomax.reward.policy_reward import (PolicyReward, RewardNormalizer, init_normalizer,
                                           make_policy_reward, normalize, update_normalizer)
 from infomax.reward.preference import (ANSWER_CANT_TELL, ANSWER_LEFT, ANSWER_RIGHT, ANSWER_TIE,
@@ -32,12 +33,13 @@ from infomax.reward.train import RewardState
 
 __all__ = [
     "ANSWER_CANT_TELL", "ANSWER_LEFT", "ANSWER_RIGHT", "ANSWER_TIE", "Dense", "LEFT",
-    "LabelBuffer", "LastLayer", "MeanField", "PairBatch", "Params", "PolicyReward", "RIGHT", "RewardModel",
-    "RewardNormalizer", "RewardState", "TIE", "add", "answer_to_label", "apply_mlp",
-    "bnn_predict", "bootstrap_weights", "elbo_loss", "gaussian_kl", "init_buffer",
-    "init_ensemble", "init_mean_field", "init_mlp", "init_normalizer", "kl_between",
-    "kl_to_prior", "make_policy_reward", "map_loss", "make_reward_model", "mean_reward", "mle_loss",
-    "normalize", "num_labels", "posterior_scale", "posterior_std", "predict_members", "preference_log_likelihood",
-    "preference_log_probs", "preference_loss", "preference_probability", "reward_inputs",
-    "sample_batch", "segment_return", "update_normalizer",
+    "LabelBuffer", "LastLayer", "MeanField", "PairBatch", "Params", "PolicyReward", "RIGHT",
+    "RewardModel", "RewardNormalizer", "RewardState", "TIE", "add", "answer_to_label", "apply_mlp",
+    "bnn_predict", "bootstrap_weights", "elbo_loss", "gaussian_kl", "hidden_features",
+    "init_buffer", "init_ensemble", "init_mean_field", "init_mlp", "init_normalizer", "kl_between",
+    "kl_to_prior", "make_policy_reward", "make_reward_model", "map_loss", "mean_reward",
+    "mle_loss", "normalize", "num_labels", "posterior_scale", "posterior_std", "predict_members",
+    "preference_log_likelihood", "preference_log_probs", "preference_loss",
+    "preference_probability", "reward_inputs", "sample_batch", "segment_return",
+    "update_normalizer",
 ]

@@ -1,7 +1,7 @@
 """A Bayesian last layer: the reward MLP's features at their MAP, a full-covariance Gaussian
 (Laplace) posterior over its output weights.
 
-    r_hat(x; w) = phi(x)^T w + b,   phi = the last hidden layer of ``networks.apply_mlp``, [H],
+    r_hat(x; w) = phi(x)^T w + b,   phi = ``networks.hidden_features``, [H],
     q(w) = N(m, Sigma),             Sigma = scale scale^T, [H, H].
 
 The network (hidden layers, output kernel m and bias b) is fitted by maximum a posteriori on the
@@ -13,7 +13,7 @@ g = Phi(sigma^1) - Phi(sigma^2), Phi(sigma) = sum_t phi(sigma_t) (b cancels betw
 equal length), and -d^2 log p(mu | d) / dd^2 = h(d) is the same for every label mu, so
 
     Sigma^-1 = (beta / sigma_p^2) I + sum_{n in D} h(m^T g_n) g_n g_n^T,
-    h(d) = p(1 - p) with p = sigmoid(d)   (``hessian_weight`` with psi = -inf).
+    h(d) = p(1 - p) with p = sigmoid(d)   (``query.label_model.outcome_curvature``, psi = -inf).
 
 Unlike the mean-field posterior (``bnn``), this one is data-localised: the predictive variance
 of a pair, g^T Sigma g, shrinks only along feature directions that labelled pairs spanned, and a
@@ -51,17 +51,9 @@ class LastLayer(NamedTuple):
   scale: jax.Array
 
 
-def features(net: networks.Params, x: jax.Array) -> jax.Array:
-  """phi(x), the last hidden layer's ReLU activations: inputs [..., D] -> [..., H]."""
-  h = x
-  for layer in net[:-1]:
-    h = jax.nn.relu(h @ layer.kernel + layer.bias)
-  return h
-
-
 def segment_features(net: networks.Params, segments: jax.Array) -> jax.Array:
   """Phi(sigma) = sum_t phi(sigma_t): segments [..., T, D] -> [..., H]."""
-  return jnp.sum(features(net, segments), axis=-2)
+  return jnp.sum(networks.hidden_features(net, segments), axis=-2)
 
 
 def head_mean(q: LastLayer) -> jax.Array:
@@ -80,27 +72,6 @@ def init_last_layer(key: PRNGKey, input_size: int, hidden: tuple[int, ...], *, p
   net = networks.init_mlp(key, input_size, hidden)
   std = prior_precision(prior_std, kl_weight) ** -0.5
   return LastLayer(net=net, scale=std * jnp.eye(hidden[-1]))
-
-
-def hessian_weight(diff: jax.Array, log_tie: jax.Array) -> jax.Array:
-  """h(d) = -d^2 log p(mu | d, psi) / dd^2 of the three-outcome label model, the same for every mu.
-
-  With logits z = (d/2, -d/2, psi) the Hessian of log p_k in z is -(diag(p) - p p^T) whatever k,
-  so h = Var_p(dz/dd) = (p_left + p_right) / 4 - (p_left - p_right)^2 / 4 >= 0; at psi = -inf,
-  p(1 - p) with p = sigmoid(d). ``query.label_model.outcome_log_probs`` is the same softmax.
-
-  Args:
-    diff: return differences d, [...].
-    log_tie: psi, scalar.
-
-  Returns:
-    h, [...].
-  """
-  half = 0.5 * diff
-  logits = jnp.stack([half, -half, jnp.broadcast_to(log_tie, diff.shape)], axis=-1)
-  p = jax.nn.softmax(logits, axis=-1)
-  both, gap = p[..., 0] + p[..., 1], p[..., 0] - p[..., 1]
-  return jnp.maximum(0.25 * both - 0.25 * jnp.square(gap), 0.0)
 
 
 def posterior_scale(net: networks.Params, buffer: LabelBuffer, *, prior_std: float,
@@ -122,7 +93,8 @@ def posterior_scale(net: networks.Params, buffer: LabelBuffer, *, prior_std: flo
   """
   g = segment_features(net, buffer.seg1) - segment_features(net, buffer.seg2)  # [N, H]
   d = g @ net[-1].kernel[:, 0]
-  h = jnp.where(buffer.valid, hessian_weight(d, jnp.float32(-jnp.inf)), 0.0)
+  p = jax.nn.sigmoid(d)
+  h = jnp.where(buffer.valid, p * (1.0 - p), 0.0)
   size = g.shape[-1]
   precision = prior_precision(prior_std, kl_weight) * jnp.eye(size) + (g * h[:, None]).T @ g
   chol = jnp.linalg.cholesky(precision)
@@ -151,7 +123,7 @@ def sample_params(q: LastLayer, key: PRNGKey, num_samples: int) -> networks.Para
 
 def predict(q: LastLayer, x: jax.Array, key: PRNGKey, num_samples: int) -> jax.Array:
   """Rewards under S draws w_s ~ q: inputs [..., D] -> [S, ...] (the features computed once)."""
-  phi = features(q.net, x)
+  phi = networks.hidden_features(q.net, x)
   heads = sample_heads(q, key, num_samples)
   return jnp.einsum("...h,sh->s...", phi, heads) + q.net[-1].bias[0]
 

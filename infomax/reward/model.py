@@ -25,7 +25,8 @@ class RewardModel(NamedTuple):
   Attributes:
     init: ``init(key) -> RewardState``.
     predict: ``predict(params, x, key, num_samples=None) -> rewards [S, ...]``: S posterior
-      samples (bnn, laplace; S = ``num_samples`` or ``cfg.num_samples``), the K members (ensemble; the
+      samples (bnn, laplace; S = ``num_samples`` or ``cfg.num_samples``), the K members
+      (ensemble; the
       key is unused and S must be K), or the one network repeated (mlp). ``num_samples`` is
       static.
     mean: ``mean(params, x) -> rewards [...]``: the point prediction: r_hat(x; mu) (bnn, see
@@ -45,6 +46,8 @@ class RewardModel(NamedTuple):
       (``laplace.posterior_scale``).
     draw_batch: ``draw_batch(state, buffer, key) -> PairBatch``, the minibatch sampler of ``fit``.
     num_samples: the S that ``predict`` returns by default.
+    posterior_samples: whether ``predict`` draws any number S of posterior samples (bnn,
+      laplace); otherwise it returns a fixed set (the mlp once, the ensemble's K members).
   """
 
   init: Callable[[PRNGKey], RewardState]
@@ -56,6 +59,7 @@ class RewardModel(NamedTuple):
   fit: Callable[[RewardState, LabelBuffer, PRNGKey, int], tuple[RewardState, dict]]
   draw_batch: Callable[[RewardState, LabelBuffer, PRNGKey], PairBatch]
   num_samples: int
+  posterior_samples: bool
 
 
 class _Parts(NamedTuple):
@@ -229,4 +233,5 @@ def make_reward_model(cfg: RewardConfig, input_size: int) -> RewardModel:
 
   return RewardModel(init=parts.init, predict=parts.predict, mean=parts.mean,
                      sample=parts.sample, loss=parts.loss, update=update, fit=fit,
-                     draw_batch=draw_batch, num_samples=parts.num_samples)
+                     draw_batch=draw_batch, num_samples=parts.num_samples,
+                     posterior_samples=cfg.model in ("bnn", "laplace"))

@@ -66,13 +66,18 @@ def init_mlp(key: PRNGKey, input_size: int, hidden: tuple[int, ...]) -> Params:
   return tuple(layers)
 
 
-def apply_mlp(params: Params, x: jax.Array) -> jax.Array:
-  """r_hat(x; theta): inputs [..., D] -> rewards [...] (ReLU hidden layers, linear output)."""
+def hidden_features(params: Params, x: jax.Array) -> jax.Array:
+  """phi(x), the last hidden layer's ReLU activations: inputs [..., D] -> [..., H]."""
   h = x
   for layer in params[:-1]:
     h = jax.nn.relu(h @ layer.kernel + layer.bias)
+  return h
+
+
+def apply_mlp(params: Params, x: jax.Array) -> jax.Array:
+  """r_hat(x; theta): inputs [..., D] -> rewards [...] (ReLU hidden layers, linear output)."""
   out = params[-1]
-  return (h @ out.kernel + out.bias)[..., 0]
+  return (hidden_features(params, x) @ out.kernel + out.bias)[..., 0]
 
 
 def apply_mlp_local(mean: Params, std: Params, x: jax.Array, key: PRNGKey) -> jax.Array:
