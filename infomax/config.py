@@ -271,7 +271,9 @@ class RewardConfig:
   deviation s (floored at 1e-3) of the first rollout's observations, then frozen for the rest of
   the run, so that the labels stored in D and every later prediction see the same function.
   Off, r_hat sees raw observations: reacher's joint velocities are tens of times its
-  fingertip-to-target vector, the feature its reward depends on."""
+  fingertip-to-target vector, the feature its reward depends on. On, the mean-field BNN's
+  posterior std grows with the distance from m (its std depends on the input's magnitude), so
+  it is smallest around the first rollout's states (tests/test_reward.py)."""
   hidden_obs: tuple[int, ...] = ()
   """Observation entries r_hat does not see (zeroed in its input, after ``normalize_inputs``),
   e.g. parts of the state that the agent cannot change. Reacher's observation holds the target's

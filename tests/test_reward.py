@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from infomax import loop
 from infomax.config import RewardConfig
 from infomax.reward import bnn, buffer, ensemble, networks, policy_reward, preference
 from infomax.reward.model import make_reward_model
@@ -409,17 +410,30 @@ def _model(kind):
   return model, jax.jit(fit)
 
 
+def _standardised(buf):
+  """``buf`` with its positions standardised as the loop's ``RewardConfig.normalize_inputs``
+  does it (``loop.take_feature_norm``: mean and std over the data at hand, here the labelled
+  segments; actions left alone), and the statistics."""
+  pos = jnp.concatenate([buf.seg1[..., :2], buf.seg2[..., :2]])
+  norm = loop.take_feature_norm(loop.init_feature_norm(2), pos)
+  scale = lambda seg: seg.at[..., :2].set((seg[..., :2] - norm.mean) / norm.std)
+  return buf._replace(seg1=scale(buf.seg1), seg2=scale(buf.seg2)), norm
+
+
 @functools.lru_cache(maxsize=None)
-def _fitted(kind, half_box):
+def _fitted(kind, half_box, standardise=False):
   model, fit = _model(kind)
   buf = _oracle_buffer(jax.random.PRNGKey(1), half_box)
+  norm = None
+  if standardise:
+    buf, norm = _standardised(buf)
   state, metrics = fit(model.init(jax.random.PRNGKey(2)), buf, jax.random.PRNGKey(3))
-  return model, state, metrics
+  return model, state, metrics, norm
 
 
 @pytest.mark.parametrize("kind", ["bnn", "mlp", "ensemble"])
 def test_learns_point_nav_reward_from_oracle_labels(kind):
-  model, state, metrics = _fitted(kind, False)
+  model, state, metrics, _ = _fitted(kind, False)
   assert float(metrics["nll"][-100:].mean()) < 0.5 * math.log(2)
   rho = _spearman(model.mean(state.params, GRID_INPUTS), GRID_TRUE)
   assert rho >= 0.9, rho
@@ -428,10 +442,11 @@ def test_learns_point_nav_reward_from_oracle_labels(kind):
     assert _spearman(samples.mean(0), GRID_TRUE) >= 0.9
 
 
-def _std_seen_unseen(kind, half_box):
-  model, state, _ = _fitted(kind, half_box)
+def _std_seen_unseen(kind, half_box, standardise=False):
+  model, state, _, norm = _fitted(kind, half_box, standardise)
   num = 32 if kind == "bnn" else None
-  std = model.predict(state.params, GRID_INPUTS, jax.random.PRNGKey(4), num).std(0)
+  grid = GRID_INPUTS if norm is None else GRID_INPUTS.at[:, :2].set((GRID - norm.mean) / norm.std)
+  std = model.predict(state.params, grid, jax.random.PRNGKey(4), num).std(0)
   return float(std[SEEN].mean()), float(std[~SEEN].mean())
 
 
@@ -456,12 +471,31 @@ def test_ensemble_spread_smaller_where_labelled_data_were_seen():
     "the box (biases -c.w, c uniform in it), 0.98-1.29 starting at the prior width with Adam "
     "3e-2 (local reparameterisation or not); 0.84 at prior std 0.5, where the Spearman "
     "correlation fell to 0.57-0.77. The full-covariance last layer (model='laplace') passes the "
-    "same test: tests/test_laplace.py."))
+    "same test: tests/test_laplace.py. On inputs standardised by the labelled data's statistics "
+    "(the loop's normalize_inputs) the BNN passes it, by distance from their centroid: "
+    "2026-12-18, buffer seeds 1-4, seen/unseen 0.49-0.73, ratio-of-ratios 0.46-0.56 "
+    "(test_bnn_posterior_std_smaller_where_labelled_data_were_seen_on_standardised_inputs)."))
 def test_bnn_posterior_std_smaller_where_labelled_data_were_seen():
   seen, unseen = _std_seen_unseen("bnn", half_box=True)
   seen_all, unseen_all = _std_seen_unseen("bnn", half_box=False)
   assert seen < 0.8 * unseen, (seen, unseen)
   assert seen / unseen < 0.8 * seen_all / unseen_all, (seen, unseen, seen_all, unseen_all)
+
+
+def test_bnn_posterior_std_smaller_where_labelled_data_were_seen_on_standardised_inputs():
+  # The same test on inputs standardised by the data's own statistics, as the loop's
+  # RewardConfig.normalize_inputs does. A mean-field std grows with the input's distance from the
+  # origin, which standardising puts at the data's mean: so the std is smaller near the labelled
+  # half's centroid than in the unseen half. It measures distance from that centroid, not the
+  # data's support: with labels in two opposite corners the unlabelled centre had the smallest
+  # std (0.012 against 0.030 in the labelled corners, 2026-12-18, standardised or not).
+  seen, unseen = _std_seen_unseen("bnn", half_box=True, standardise=True)
+  seen_all, unseen_all = _std_seen_unseen("bnn", half_box=False, standardise=True)
+  assert seen < 0.8 * unseen, (seen, unseen)
+  assert seen / unseen < 0.8 * seen_all / unseen_all, (seen, unseen, seen_all, unseen_all)
+  model, state, _, norm = _fitted("bnn", False, True)  # and it still learns the landscape
+  grid = GRID_INPUTS.at[:, :2].set((GRID - norm.mean) / norm.std)
+  assert _spearman(model.mean(state.params, grid), GRID_TRUE) >= 0.9
 
 
 @pytest.mark.parametrize("kind", ["bnn", "mlp", "ensemble"])
@@ -471,6 +505,6 @@ def test_jitted_fit_second_call_does_not_recompile(kind):
   _fitted(kind, True)
   model, fit = _model(kind)
   assert _TRACES[kind] == 1 and fit._cache_size() == 1
-  _, state, metrics = _fitted(kind, True)
+  _, state, metrics, _ = _fitted(kind, True)
   assert int(state.num_updates) == FIT_STEPS and metrics["loss"].shape == (FIT_STEPS,)
   assert all(bool(jnp.isfinite(leaf).all()) for leaf in jax.tree.leaves(state.params))
