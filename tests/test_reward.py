@@ -410,14 +410,18 @@ def _model(kind):
   return model, jax.jit(fit)
 
 
+def _scaled(x, norm):
+  """Inputs [..., 4] with their positions standardised by ``norm`` (actions left alone), as the
+  loop's ``RewardConfig.normalize_inputs`` does; ``x`` itself when ``norm`` is None."""
+  return x if norm is None else x.at[..., :2].set((x[..., :2] - norm.mean) / norm.std)
+
+
 def _standardised(buf):
-  """``buf`` with its positions standardised as the loop's ``RewardConfig.normalize_inputs``
-  does it (``loop.take_feature_norm``: mean and std over the data at hand, here the labelled
-  segments; actions left alone), and the statistics."""
+  """``buf`` standardised by the statistics of its own positions (``loop.take_feature_norm``
+  over the labelled segments), and those statistics."""
   pos = jnp.concatenate([buf.seg1[..., :2], buf.seg2[..., :2]])
   norm = loop.take_feature_norm(loop.init_feature_norm(2), pos)
-  scale = lambda seg: seg.at[..., :2].set((seg[..., :2] - norm.mean) / norm.std)
-  return buf._replace(seg1=scale(buf.seg1), seg2=scale(buf.seg2)), norm
+  return buf._replace(seg1=_scaled(buf.seg1, norm), seg2=_scaled(buf.seg2, norm)), norm
 
 
 @functools.lru_cache(maxsize=None)
@@ -445,8 +449,7 @@ def test_learns_point_nav_reward_from_oracle_labels(kind):
 def _std_seen_unseen(kind, half_box, standardise=False):
   model, state, _, norm = _fitted(kind, half_box, standardise)
   num = 32 if kind == "bnn" else None
-  grid = GRID_INPUTS if norm is None else GRID_INPUTS.at[:, :2].set((GRID - norm.mean) / norm.std)
-  std = model.predict(state.params, grid, jax.random.PRNGKey(4), num).std(0)
+  std = model.predict(state.params, _scaled(GRID_INPUTS, norm), jax.random.PRNGKey(4), num).std(0)
   return float(std[SEEN].mean()), float(std[~SEEN].mean())
 
 
@@ -494,8 +497,7 @@ def test_bnn_posterior_std_smaller_where_labelled_data_were_seen_on_standardised
   assert seen < 0.8 * unseen, (seen, unseen)
   assert seen / unseen < 0.8 * seen_all / unseen_all, (seen, unseen, seen_all, unseen_all)
   model, state, _, norm = _fitted("bnn", False, True)  # and it still learns the landscape
-  grid = GRID_INPUTS.at[:, :2].set((GRID - norm.mean) / norm.std)
-  assert _spearman(model.mean(state.params, grid), GRID_TRUE) >= 0.9
+  assert _spearman(model.mean(state.params, _scaled(GRID_INPUTS, norm)), GRID_TRUE) >= 0.9
 
 
 @pytest.mark.parametrize("kind", ["bnn", "mlp", "ensemble"])
