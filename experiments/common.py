@@ -66,9 +66,10 @@ class RunSpec:
   """What one figure run is: an env preset, a query scheme and the knobs the scripts expose.
 
   ``scale`` multiplies the preset's cycles and label budget (so the label schedule keeps its
-  shape); ``num_envs`` / ``candidates`` / ``query`` override the preset when given; ``loop`` and
-  ``reward`` are ``"FIELD=VALUE"`` overrides of its ``LoopConfig`` / ``RewardConfig`` (dotted
-  fields and values as ``infomax.config.override`` reads them, e.g. ``explore_fraction=0.5``),
+  shape); ``num_envs`` / ``candidates`` / ``query`` override the preset when given; ``loop``,
+  ``reward`` and ``teacher`` are ``"FIELD=VALUE"`` overrides of its ``LoopConfig`` /
+  ``RewardConfig`` / the oracle's ``TeacherConfig`` (dotted fields and values as
+  ``infomax.config.override`` reads them, e.g. ``explore_fraction=0.5``, ``mistake_prob=0.1``),
   applied after the scaling.
   """
 
@@ -82,6 +83,7 @@ class RunSpec:
   backend: str = "mjx"
   loop: tuple[str, ...] = ()
   reward: tuple[str, ...] = ()
+  teacher: tuple[str, ...] = ()
 
 
 def apply_overrides(cfg, items, flag: str):
@@ -137,7 +139,7 @@ class Built:
       q["num_candidates"] = spec.candidates
     q.update(spec.query)
     self.query = dataclasses.replace(pre.query, **q)
-    self.teacher = teacher_preset("oracle")
+    self.teacher = apply_overrides(teacher_preset("oracle"), spec.teacher, "--teacher")
     if true_reward:
       self.program = make_trainer(self.env, self.rl, self.algo_cfg)
       self.optimizer = self.program.optimizer
@@ -298,6 +300,20 @@ def welch_diff(a: np.ndarray, b: np.ndarray, level: float = 0.95):
       va**2 / (a.shape[0] - 1) + vb**2 / (b.shape[0] - 1), 1e-300), 1.0)
   half = stats.t.ppf(0.5 + level / 2, dof) * se
   d = a.mean(0) - b.mean(0)
+  return d, d - half, d + half
+
+
+def paired_diff(a: np.ndarray, b: np.ndarray, level: float = 0.95):
+  """Mean of a - b with a paired t interval, per column: row i of ``a`` and of ``b`` are the
+  same seed (the same initial policy, environments and, under random rounds, first labels), so
+  the interval is that of the per-seed differences, which leaves out what the seeds share (an
+  RL run that fails under either scheme)."""
+  from scipy import stats
+
+  diff = np.asarray(a, np.float64) - np.asarray(b, np.float64)
+  n = diff.shape[0]
+  half = stats.t.ppf(0.5 + level / 2, max(n - 1, 1)) * diff.std(0, ddof=1) / np.sqrt(n)
+  d = diff.mean(0)
   return d, d - half, d + half
 
 

@@ -72,6 +72,9 @@ def build_parser() -> argparse.ArgumentParser:
          "(after --scale; dotted fields as the CLI's --set)")
   a("--reward", nargs="*", default=[], metavar="FIELD=VALUE",
     help="RewardConfig overrides for every loop run, e.g. normalize_inputs=true kl_weight=0.1")
+  a("--teacher", nargs="*", default=[], metavar="FIELD=VALUE",
+    help="TeacherConfig overrides of the oracle for every loop run, e.g. mistake_prob=0.1 or "
+         "beta=1.0 (B-Pref's noisy teachers; default: the seed's oracle)")
   a("--eval-envs", type=int, default=16, help="episodes per evaluation (default: %(default)s)")
   a("--eval-points", type=int, default=12,
     help="evaluations per run, about (default: %(default)s)")
@@ -160,6 +163,14 @@ def env_summary(env_res: dict) -> dict:
     budgets = [i for i in range(1, len(labels))]  # checkpoint 0 is before any label
     rnd_final = float(rnd[:, -1].mean())
     need = common.labels_to_reach(labels, ig.mean(0), rnd_final)
+    # Same seeds under both schemes: a paired interval as well.
+    paired = {}
+    if ig.shape == rnd.shape and ig.shape[0] > 1 and \
+        runs[name].get("seed", 0) == runs[baseline].get("seed", 0):
+      _, plo, phi = common.paired_diff(ig, rnd)
+      paired = {"paired_worse": int(sum(phi[i] < 0 for i in budgets)),
+                "paired_better": int(sum(plo[i] > 0 for i in budgets)),
+                "paired_lo": plo.tolist(), "paired_hi": phi.tolist()}
     out["goal"][name] = {
         "budgets": len(budgets),
         "ig_mean_ge_random": int(sum(d[i] >= 0 for i in budgets)),
@@ -167,7 +178,7 @@ def env_summary(env_res: dict) -> dict:
         "ig_significantly_better": int(sum(dlo[i] > 0 for i in budgets)),
         "baseline": baseline, "labels_ig_to_random_final": need, "random_budget": labels[-1],
         "half_budget_holds": need is not None and need <= labels[-1] / 2,
-        "diff": d.tolist(), "diff_lo": dlo.tolist(), "diff_hi": dhi.tolist()}
+        "diff": d.tolist(), "diff_lo": dlo.tolist(), "diff_hi": dhi.tolist(), **paired}
   return out
 
 
@@ -196,15 +207,18 @@ def table_markdown(results: dict) -> str:
       goals.append(f"| {env} | {name} vs {g.get('baseline', 'random')} | "
                    f"{g['ig_mean_ge_random']}/{g['budgets']} | "
                    f"{g['ig_significantly_worse']} | {g['ig_significantly_better']} | "
+                   f"{_fmt(g.get('paired_worse'))} | {_fmt(g.get('paired_better'))} | "
                    f"{_fmt(g['labels_ig_to_random_final'])} of {g['random_budget']} | "
                    f"{'yes' if g['half_budget_holds'] else 'no'} |")
   if goals:
     lines += ["", "Goal checks, information gain against random (with the same reward model) at "
               "each checkpoint after the first label (Welch 95% interval of the difference of "
-              "means):", "",
+              "means; paired: the 95% t interval of the per-seed differences, where both ran "
+              "the same seeds):", "",
               "| env | variant | budgets with IG mean >= random | IG significantly worse | IG "
-              "significantly better | labels IG needs for random's final return | <= half of "
-              "random's? |", "|---|---|---|---|---|---|---|"] + goals
+              "significantly better | paired worse | paired better | labels IG needs for "
+              "random's final return | <= half of random's? |",
+              "|---|---|---|---|---|---|---|---|---|"] + goals
   return "\n".join(lines) + "\n"
 
 
@@ -335,7 +349,8 @@ def run_jobs(args, results: dict, path: str) -> None:
                       ("--tag", args.tag)):
     if value is not None:
       passthrough += [flag, str(value)]
-  for flag, items in (("--query", args.query), ("--loop", args.loop), ("--reward", args.reward)):
+  for flag, items in (("--query", args.query), ("--loop", args.loop), ("--reward", args.reward),
+                      ("--teacher", args.teacher)):
     if items:
       passthrough += [flag, *items]
   jobs = []
@@ -426,7 +441,7 @@ def main(argv=None) -> int:
       spec = common.RunSpec(env=env, scheme=scheme, scale=args.scale, num_envs=args.num_envs,
                             candidates=args.candidates, eval_points=args.eval_points,
                             query=query, backend=args.backend, loop=tuple(args.loop),
-                            reward=tuple(args.reward))
+                            reward=tuple(args.reward), teacher=tuple(args.teacher))
       built = common.Built(spec, true_reward=true_reward)
       record = json.loads(json.dumps(built.record(), default=float))
       old = env_res.get("ppo") if true_reward else env_res["schemes"].get(name)
