@@ -1,0 +1,192 @@
+"""Final true return against the label budget: one point per run, from Figure 2's runs.
+
+Figure 2 plots the return against the labels used *along* a run, where labels and policy
+training arrive together (a run at 200 labels has had 4x the cycles of one at 50 labels of the
+same run). This plots what B-Pref and PEBBLE report instead: runs of the same length with
+different total budgets N (``--loop label_budget=N``), each at its end, so that the x axis is
+the labels and nothing else.
+
+    # the runs: one fig2 call per (scheme, budget), e.g.
+    python experiments/fig2_labels_vs_return.py --envs point_nav --schemes random infogain \
+        --seeds 10 --no-ppo --loop label_budget=50 --tag n50 --out runs/pn_n50
+    # then
+    python experiments/label_budgets.py --env point_nav --runs runs/pn_n25 runs/pn_n50:random ... \
+        --out experiments/results/budgets_point_nav
+
+Each run of ``--runs``' ``fig2.json`` files is one point: its group is the query scheme with the
+reward model (``infogain@bnn``, ``random@laplace``; plus the teacher where it is not the oracle),
+its x the run's ``label_budget``, its y the mean over seeds of the last checkpoint's return with
+a 95% t interval. Where two groups differ only in the scheme (infogain or bald or epig against
+random) and ran the same seeds, the table gives the paired 95% interval of the difference.
+Writes ``DIR/budgets.json``, ``DIR/budgets.md`` and ``DIR/budgets.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import common  # noqa: E402
+
+
+def group_name(config: dict) -> str:
+  """``SCHEME@MODEL`` (``+TEACHER_FIELD=VALUE...`` for a teacher other than the oracle)."""
+  name = f"{config['spec']['scheme']}@{config['reward']['model']}"
+  teacher = config["spec"].get("teacher") or []
+  return name + "".join(f"+{t}" for t in teacher)
+
+
+def collect(env: str, dirs: list[str]) -> dict:
+  """{group: {budget: {"returns": [S], "seed": first seed, "source": "DIR:NAME"}}}, and the
+  true-reward PPO's final returns where a folder has them.
+
+  Raises:
+    SystemExit: for a folder without fig2.json or without ``env``, or two runs of one group at
+      one budget (naming both).
+  """
+  groups, ppo = {}, None
+  for item in dirs:
+    d, _, picked = item.partition(":")
+    picked = set(picked.split(",")) if picked else None
+    path = os.path.join(d, "fig2.json")
+    if not os.path.exists(path):
+      raise SystemExit(f"--runs {d!r}: no fig2.json there")
+    envs = json.load(open(path))["envs"]
+    if env not in envs:
+      raise SystemExit(f"--runs {d!r}: no {env!r} runs in its fig2.json (it has: "
+                       f"{', '.join(envs) or 'none'})")
+    if "ppo" in envs[env] and ppo is None:
+      ppo = np.asarray(envs[env]["ppo"]["returns"])[:, -1].tolist()
+    if picked and picked - set(envs[env]["schemes"]):
+      raise SystemExit(f"--runs {item!r}: no run {', '.join(sorted(picked - set(envs[env]['schemes'])))}"
+                       f" there (it has: {', '.join(envs[env]['schemes'])})")
+    for name, run in envs[env]["schemes"].items():
+      if picked is not None and name not in picked:
+        continue
+      if not run.get("complete", True):
+        common.log(f"{d}:{name} was cut short; left out")
+        continue
+      group, budget = group_name(run["config"]), int(run["config"]["loop"]["label_budget"])
+      slot = groups.setdefault(group, {})
+      if budget in slot:
+        raise SystemExit(f"two runs of {group} at {budget} labels: {slot[budget]['source']} and "
+                         f"{d}:{name}; pick one with --runs DIR:NAME,...")
+      slot[budget] = {"returns": np.asarray(run["returns"])[:, -1].tolist(),
+                      "seed": run.get("seed", 0), "source": f"{d}:{name}"}
+  return {"groups": groups, "ppo": ppo}
+
+
+def _baseline(group: str, groups: dict) -> str | None:
+  scheme, _, rest = group.partition("@")
+  other = f"random@{rest}"
+  return other if scheme in ("infogain", "bald", "epig") and other in groups else None
+
+
+def table_markdown(res: dict) -> str:
+  groups = res["groups"]
+  budgets = sorted({b for g in groups.values() for b in g})
+  names = sorted(groups)
+  lines = ["Final return (mean over seeds of the last checkpoint, 95% t interval) against the "
+           "label budget N of the run:", "",
+           "| N | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+  for b in budgets:
+    cells = []
+    for n in names:
+      if b not in groups[n]:
+        cells.append("-")
+        continue
+      r = np.asarray(groups[n][b]["returns"])
+      m, lo, hi = common.t_interval(r[:, None])
+      cells.append(f"{m[0]:.1f} ({lo[0]:.1f}, {hi[0]:.1f}), {len(r)} seeds")
+    lines.append(f"| {b} | " + " | ".join(cells) + " |")
+  if res["ppo"] is not None:
+    lines += ["", f"True-reward PPO (same env steps): {np.mean(res['ppo']):.1f}."]
+  diffs = []
+  for n in names:
+    base = _baseline(n, groups)
+    if base is None:
+      continue
+    for b in budgets:
+      if b in groups[n] and b in groups[base]:
+        a, r = np.asarray(groups[n][b]["returns"]), np.asarray(groups[base][b]["returns"])
+        _, wlo, whi = common.welch_diff(a[:, None], r[:, None])
+        paired = "-"
+        if a.shape == r.shape and len(a) > 1 and groups[n][b]["seed"] == groups[base][b]["seed"]:
+          d, plo, phi = common.paired_diff(a[:, None], r[:, None])
+          paired = f"{plo[0]:+.1f}..{phi[0]:+.1f}"
+        diffs.append(f"| {n} - {base} | {b} | {a.mean() - r.mean():+.1f} | "
+                     f"{wlo[0]:+.1f}..{whi[0]:+.1f} | {paired} |")
+  if diffs:
+    lines += ["", "| difference | N | mean | Welch 95% | paired 95% (same seeds) |",
+              "|---|---|---|---|---|"] + diffs
+  return "\n".join(lines) + "\n"
+
+
+def plot(res: dict, path: str, env: str) -> bool:
+  try:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+  except ImportError:
+    common.log("matplotlib is not installed: no PNG (the table and JSON are written)")
+    return False
+  fig, ax = plt.subplots(figsize=(6.5, 4))
+  colors = {"infogain": "C0", "bald": "C1", "random": "C2", "ensemble": "C3", "epig": "C4"}
+  models = sorted({n.partition("@")[2] for n in res["groups"]})
+  names = sorted(res["groups"])
+  budgets = sorted({b for g in res["groups"].values() for b in g})
+  for i, name in enumerate(names):
+    g = res["groups"][name]
+    xs = sorted(g)
+    stats = [common.t_interval(np.asarray(g[b]["returns"])[:, None]) for b in xs]
+    m = np.array([s[0][0] for s in stats])
+    err = np.array([[s[0][0] - s[1][0] for s in stats], [s[2][0] - s[0][0] for s in stats]])
+    shift = 2 ** (0.04 * (i - (len(names) - 1) / 2))   # apart, so the intervals do not overlap
+    ax.errorbar(np.array(xs) * shift, m, yerr=err, marker="o", capsize=3, label=name,
+                color=colors.get(name.partition("@")[0]),
+                linestyle=("-", "--", ":", "-.")[models.index(name.partition("@")[2]) % 4])
+  if res["ppo"] is not None:
+    ax.axhline(np.mean(res["ppo"]), color="k", linestyle=":", label="true-reward PPO")
+  ax.set_xscale("log", base=2)
+  ax.set_xticks(budgets, [str(b) for b in budgets])
+  ax.minorticks_off()
+  ax.set_xlabel("label budget N of the run")
+  ax.set_ylabel("final true return")
+  ax.set_title(f"{env}: final return against the label budget")
+  ax.legend(fontsize=8)
+  fig.tight_layout()
+  fig.savefig(path, dpi=120)
+  plt.close(fig)
+  return True
+
+
+def main(argv=None) -> int:
+  p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  p.add_argument("--env", required=True, choices=("point_nav", "reacher", "pendulum", "hopper"))
+  p.add_argument("--runs", nargs="+", required=True, metavar="DIR[:NAME,...]",
+                 help="folders with a fig2.json each (fig2_labels_vs_return.py --out); "
+                      ":NAME,... takes only those runs of the folder (e.g. DIR:random,infogain)")
+  p.add_argument("--out", required=True, help="folder for budgets.json / .md / .png")
+  args = p.parse_args(argv)
+  res = collect(args.env, args.runs)
+  if not res["groups"]:
+    raise SystemExit(f"no finished {args.env} runs in {' '.join(args.runs)}")
+  os.makedirs(args.out, exist_ok=True)
+  with open(os.path.join(args.out, "budgets.json"), "w") as f:
+    json.dump(res, f, indent=1)
+  text = table_markdown(res)
+  with open(os.path.join(args.out, "budgets.md"), "w") as f:
+    f.write(text)
+  plot(res, os.path.join(args.out, "budgets.png"), args.env)
+  print(text, flush=True)
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
