@@ -8,16 +8,17 @@ the labels and nothing else.
 
     # the runs: one fig2 call per (scheme, budget), e.g.
     python experiments/fig2_labels_vs_return.py --envs point_nav --schemes random infogain \
-        --seeds 10 --no-ppo --loop label_budget=50 --tag n50 --out runs/pn_n50
+        --seeds 10 --no-ppo --loop label_budget=50 --tag bnn+n50 --out runs/pn_n50
     # then
     python experiments/label_budgets.py --env point_nav --runs runs/pn_n25 runs/pn_n50:random ... \
         --out experiments/results/budgets_point_nav
 
-Each run of ``--runs``' ``fig2.json`` files is one point: its group is the query scheme with the
-reward model (``infogain@bnn``, ``random@laplace``; plus the teacher where it is not the oracle),
-its x the run's ``label_budget``, its y the mean over seeds of the last checkpoint's return with
+Each run of ``--runs``' ``fig2.json`` files is one point: its group is the run's name with the
+budget token of its tag left out (``infogain@lap+n25`` is ``infogain@lap``; an untagged run is
+``SCHEME@MODEL``, e.g. ``random@bnn``), its x the run's ``label_budget``, its y the mean over seeds of the last checkpoint's return with
 a 95% t interval. Where two groups differ only in the scheme (infogain or bald or epig against
-random) and ran the same seeds, the table gives the paired 95% interval of the difference.
+random, with the same tag or its longest prefix) and ran the same seeds, the table adds the
+paired 95% interval of the difference.
 Writes ``DIR/budgets.json``, ``DIR/budgets.md`` and ``DIR/budgets.png``.
 """
 
@@ -26,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 
 import numpy as np
@@ -35,11 +37,14 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import common  # noqa: E402
 
 
-def group_name(config: dict) -> str:
-  """``SCHEME@MODEL`` (``+TEACHER_FIELD=VALUE...`` for a teacher other than the oracle)."""
-  name = f"{config['spec']['scheme']}@{config['reward']['model']}"
-  teacher = config["spec"].get("teacher") or []
-  return name + "".join(f"+{t}" for t in teacher)
+def group_name(name: str, config: dict) -> str:
+  """The run's group: ``SCHEME@TAG`` with the tag's budget tokens (``n25``) left out, so that
+  ``infogain@lap+n25`` and ``infogain@lap`` (at the preset's budget) are one curve; an
+  untagged run (or one tagged with a budget alone) is ``SCHEME@MODEL``, the reward model of
+  its config (``random@bnn``)."""
+  scheme, _, tag = name.partition("@")
+  tokens = [t for t in tag.split("+") if t and not re.fullmatch(r"n\d+", t)]
+  return f"{scheme}@{'+'.join(tokens) if tokens else config['reward']['model']}"
 
 
 def collect(env: str, dirs: list[str]) -> dict:
@@ -72,7 +77,7 @@ def collect(env: str, dirs: list[str]) -> dict:
       if not run.get("complete", True):
         common.log(f"{d}:{name} was cut short; left out")
         continue
-      group, budget = group_name(run["config"]), int(run["config"]["loop"]["label_budget"])
+      group, budget = group_name(name, run["config"]), int(run["config"]["loop"]["label_budget"])
       slot = groups.setdefault(group, {})
       if budget in slot:
         raise SystemExit(f"two runs of {group} at {budget} labels: {slot[budget]['source']} and "
@@ -83,9 +88,16 @@ def collect(env: str, dirs: list[str]) -> dict:
 
 
 def _baseline(group: str, groups: dict) -> str | None:
-  scheme, _, rest = group.partition("@")
-  other = f"random@{rest}"
-  return other if scheme in ("infogain", "bald", "epig") and other in groups else None
+  """random with the same tag, or with the longest prefix of it that random has
+  (``infogain@lap+rr0`` against ``random@lap``), as Figure 2's goal table pairs them."""
+  scheme, _, tag = group.partition("@")
+  if scheme not in ("infogain", "bald", "epig"):
+    return None
+  parts = tag.split("+")
+  for k in range(len(parts), 0, -1):
+    if f"random@{'+'.join(parts[:k])}" in groups:
+      return f"random@{'+'.join(parts[:k])}"
+  return None
 
 
 def table_markdown(res: dict) -> str:
