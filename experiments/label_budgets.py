@@ -184,9 +184,17 @@ def main(argv=None) -> int:
   p.add_argument("--runs", nargs="+", required=True, metavar="DIR[:NAME,...]",
                  help="folders with a fig2.json each (fig2_labels_vs_return.py --out); "
                       ":NAME,... takes only those runs of the folder (e.g. DIR:random,infogain)")
+  p.add_argument("--ppo", default=None, metavar="DIR",
+                 help="take the true-reward PPO ceiling from this folder's fig2.json (default: "
+                      "the first of --runs that has one)")
   p.add_argument("--out", required=True, help="folder for budgets.json / .md / .png")
   args = p.parse_args(argv)
   res = collect(args.env, args.runs)
+  if args.ppo:
+    ppo = collect(args.env, [args.ppo])["ppo"]
+    if ppo is None:
+      raise SystemExit(f"--ppo {args.ppo!r}: no true-reward PPO run of {args.env} in its fig2.json")
+    res["ppo"] = ppo
   if not res["groups"]:
     raise SystemExit(f"no finished {args.env} runs in {' '.join(args.runs)}")
   os.makedirs(args.out, exist_ok=True)
