@@ -29,6 +29,8 @@ from infomax.rl import evaluate, make_optimizer, make_trainer
 
 ENVS = ("point_nav", "reacher", "pendulum", "hopper")
 SCHEMES = ("infogain", "bald", "epig", "random", "ensemble")
+COLORS = {"infogain": "C0", "bald": "C1", "random": "C2", "ensemble": "C3", "epig": "C4"}
+"""Matplotlib colour of each query scheme in the figures."""
 
 
 def log(*parts: Any) -> None:
@@ -315,6 +317,24 @@ def paired_diff(a: np.ndarray, b: np.ndarray, level: float = 0.95):
   half = stats.t.ppf(0.5 + level / 2, max(n - 1, 1)) * diff.std(0, ddof=1) / np.sqrt(n)
   d = diff.mean(0)
   return d, d - half, d + half
+
+
+def same_seeds(a: np.ndarray, b: np.ndarray, seed_a: int, seed_b: int) -> bool:
+  """Whether two runs' per-seed results [S, ...] can be paired: the same seeds (first seed
+  ``seed_a`` == ``seed_b``, same count) and more than one of them."""
+  return a.shape == b.shape and a.shape[0] > 1 and seed_a == seed_b
+
+
+def tagged_random(name: str, names) -> str | None:
+  """The random run of ``names`` with the tag of ``name`` (``SCHEME@TAG``), or with the longest
+  ``+``-prefix of the tag that random has (``epig@ens+pow+rr3`` against ``random@ens+pow``, then
+  ``random@ens``); None for an untagged name or where random has none of them."""
+  _, _, tag = name.partition("@")
+  parts = tag.split("+") if tag else []
+  for k in range(len(parts), 0, -1):
+    if f"random@{'+'.join(parts[:k])}" in names:
+      return f"random@{'+'.join(parts[:k])}"
+  return None
 
 
 def labels_to_reach(labels: np.ndarray, curve: np.ndarray, target: float) -> int | None:

@@ -122,12 +122,10 @@ def _goal_pairs(runs: dict) -> list[tuple[str, str]]:
   """
   pairs = []
   for name in runs:
-    base, _, tag = name.partition("@")
-    parts = tag.split("+")   # ens+pow+rr3: random@ens+pow+rr3, then random@ens+pow, random@ens
-    same = [f"random@{'+'.join(parts[:k])}" for k in range(len(parts), 0, -1)] if tag else []
-    same = [r for r in same if r in runs]
+    base = name.partition("@")[0]
+    same = common.tagged_random(name, runs)
     if base in ("infogain", "bald", "epig") and same:
-      pairs.append((name, same[0]))
+      pairs.append((name, same))
     elif base in ("infogain", "epig") and "random" in runs:
       pairs.append((name, "random"))
   return pairs
@@ -165,8 +163,7 @@ def env_summary(env_res: dict) -> dict:
     need = common.labels_to_reach(labels, ig.mean(0), rnd_final)
     # Same seeds under both schemes: a paired interval as well.
     paired = {}
-    if ig.shape == rnd.shape and ig.shape[0] > 1 and \
-        runs[name].get("seed", 0) == runs[baseline].get("seed", 0):
+    if common.same_seeds(ig, rnd, runs[name].get("seed", 0), runs[baseline].get("seed", 0)):
       _, plo, phi = common.paired_diff(ig, rnd)
       paired = {"paired_worse": int(sum(phi[i] < 0 for i in budgets)),
                 "paired_better": int(sum(plo[i] > 0 for i in budgets)),
@@ -222,8 +219,6 @@ def table_markdown(results: dict) -> str:
   return "\n".join(lines) + "\n"
 
 
-_COLORS = {"infogain": "C0", "bald": "C1", "random": "C2", "ensemble": "C3", "epig": "C4"}
-
 
 def plot(results: dict, path: str) -> bool:
   plt = common.plt()
@@ -238,7 +233,7 @@ def plot(results: dict, path: str) -> bool:
     tags = [""] + [t for t in tags if t]
     for name, r in env_res.get("schemes", {}).items():
       mean, lo, hi = common.t_interval(np.asarray(r["returns"]))
-      c = _COLORS.get(name.split("@")[0])
+      c = common.COLORS.get(name.split("@")[0])
       k = tags.index(name.partition("@")[2])
       ax.plot(r["labels"], mean, marker="os^vDP*X"[k % 8], ms=3.5, color=c,
               ls=["-", "--", ":", "-.", (0, (5, 1)), (0, (3, 1, 1, 1))][k % 6],

@@ -68,9 +68,10 @@ def collect(env: str, dirs: list[str]) -> dict:
                        f"{', '.join(envs) or 'none'})")
     if "ppo" in envs[env] and ppo is None:
       ppo = np.asarray(envs[env]["ppo"]["returns"])[:, -1].tolist()
-    if picked and picked - set(envs[env]["schemes"]):
-      raise SystemExit(f"--runs {item!r}: no run {', '.join(sorted(picked - set(envs[env]['schemes'])))}"
-                       f" there (it has: {', '.join(envs[env]['schemes'])})")
+    missing = sorted((picked or set()) - set(envs[env]["schemes"]))
+    if missing:
+      raise SystemExit(f"--runs {item!r}: no run {', '.join(missing)} there (it has: "
+                       f"{', '.join(envs[env]['schemes'])})")
     for name, run in envs[env]["schemes"].items():
       if picked is not None and name not in picked:
         continue
@@ -88,16 +89,11 @@ def collect(env: str, dirs: list[str]) -> dict:
 
 
 def _baseline(group: str, groups: dict) -> str | None:
-  """random with the same tag, or with the longest prefix of it that random has
-  (``infogain@lap+rr0`` against ``random@lap``), as Figure 2's goal table pairs them."""
-  scheme, _, tag = group.partition("@")
-  if scheme not in ("infogain", "bald", "epig"):
+  """Random with the group's tag or its longest prefix (``infogain@lap+rr0`` against
+  ``random@lap``), for the information rules, as Figure 2's goal table pairs them."""
+  if group.partition("@")[0] not in ("infogain", "bald", "epig"):
     return None
-  parts = tag.split("+")
-  for k in range(len(parts), 0, -1):
-    if f"random@{'+'.join(parts[:k])}" in groups:
-      return f"random@{'+'.join(parts[:k])}"
-  return None
+  return common.tagged_random(group, groups)
 
 
 def table_markdown(res: dict) -> str:
@@ -129,8 +125,8 @@ def table_markdown(res: dict) -> str:
         a, r = np.asarray(groups[n][b]["returns"]), np.asarray(groups[base][b]["returns"])
         _, wlo, whi = common.welch_diff(a[:, None], r[:, None])
         paired = "-"
-        if a.shape == r.shape and len(a) > 1 and groups[n][b]["seed"] == groups[base][b]["seed"]:
-          d, plo, phi = common.paired_diff(a[:, None], r[:, None])
+        if common.same_seeds(a, r, groups[n][b]["seed"], groups[base][b]["seed"]):
+          _, plo, phi = common.paired_diff(a[:, None], r[:, None])
           paired = f"{plo[0]:+.1f}..{phi[0]:+.1f}"
         diffs.append(f"| {n} - {base} | {b} | {a.mean() - r.mean():+.1f} | "
                      f"{wlo[0]:+.1f}..{whi[0]:+.1f} | {paired} |")
@@ -149,7 +145,6 @@ def plot(res: dict, path: str, env: str) -> bool:
     common.log("matplotlib is not installed: no PNG (the table and JSON are written)")
     return False
   fig, ax = plt.subplots(figsize=(6.5, 4))
-  colors = {"infogain": "C0", "bald": "C1", "random": "C2", "ensemble": "C3", "epig": "C4"}
   models = sorted({n.partition("@")[2] for n in res["groups"]})
   names = sorted(res["groups"])
   budgets = sorted({b for g in res["groups"].values() for b in g})
@@ -161,7 +156,7 @@ def plot(res: dict, path: str, env: str) -> bool:
     err = np.array([[s[0][0] - s[1][0] for s in stats], [s[2][0] - s[0][0] for s in stats]])
     shift = 2 ** (0.04 * (i - (len(names) - 1) / 2))   # apart, so the intervals do not overlap
     ax.errorbar(np.array(xs) * shift, m, yerr=err, marker="o", capsize=3, label=name,
-                color=colors.get(name.partition("@")[0]),
+                color=common.COLORS.get(name.partition("@")[0]),
                 linestyle=("-", "--", ":", "-.")[models.index(name.partition("@")[2]) % 4])
   if res["ppo"] is not None:
     ax.axhline(np.mean(res["ppo"]), color="k", linestyle=":", label="true-reward PPO")
