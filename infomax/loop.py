@@ -121,6 +121,10 @@ class LabelRequest(NamedTuple):
     return_correlation: Pearson correlation of predicted and true returns of the round's
       candidate segments, before the new labels (a diagnostic), scalar.
     cycle_metrics: the rollout's and the policy update's metrics of this cycle.
+    explore_share: the fraction of the asked pairs' 2n segments cut from the exploration branch
+      (``LoopConfig.explore_fraction``), scalar; NaN without a branch or with nothing asked.
+    explore_candidates: the fraction of the round's candidate segments cut from the branch
+      (what uniformly random pairs would give on average), scalar; NaN without a branch.
   """
 
   query: Query
@@ -129,6 +133,8 @@ class LabelRequest(NamedTuple):
   qpos2: jax.Array | None
   return_correlation: jax.Array
   cycle_metrics: dict
+  explore_share: jax.Array
+  explore_candidates: jax.Array
 
 
 class _CycleKeys(NamedTuple):
@@ -305,13 +311,22 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
     seg = candidates.segments
     seg_pred = reward_model.mean(state.reward.params, seg.features).sum(-1)
     corr = _pearson(seg_pred, seg.true_reward.sum(-1))
+    explore_share = explore_candidates = jnp.asarray(NAN, jnp.float32)
+    if explore_envs:
+      # The branch's environments follow the policy's rl.num_envs in the batch (``explore``).
+      from_branch = seg.env >= rl.num_envs                                      # [m]
+      explore_candidates = jnp.mean(from_branch, dtype=jnp.float32)
+      picked = from_branch[query.pairs] & asked[:, None]                        # [t, 2]
+      explore_share = jnp.where(jnp.any(asked), jnp.sum(picked) / (2 * jnp.maximum(
+          jnp.sum(asked), 1)), NAN).astype(jnp.float32)
     qpos1 = qpos2 = None
     if data.qpos is not None:
       steps = seg.time[:, None] + jnp.arange(query_cfg.segment_length)
       qpos = data.qpos[steps, seg.env[:, None]]                               # [m, T, nq]
       qpos1, qpos2 = qpos[query.pairs[:, 0]], qpos[query.pairs[:, 1]]
     return LabelRequest(query=query, asked=asked, qpos1=qpos1, qpos2=qpos2,
-                        return_correlation=corr, cycle_metrics=cycle_metrics)
+                        return_correlation=corr, cycle_metrics=cycle_metrics,
+                        explore_share=explore_share, explore_candidates=explore_candidates)
 
   def learn(state: CycleState, request: LabelRequest, answer: jax.Array, keys: _RoundKeys):
     query, asked = request.query, request.asked
@@ -334,7 +349,8 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
     metrics = {"heldout_accuracy": jnp.where(jnp.sum(decided) > 0, accuracy, NAN),
                "return_correlation": request.return_correlation,
                "reward_loss": fit_metrics["loss"][-1], "top_score": query.score[0],
-               "log_tie": label_model.log_tie}
+               "log_tie": label_model.log_tie, "explore_share": request.explore_share,
+               "explore_candidates": request.explore_candidates}
     return state, metrics
 
   def label_round(state: CycleState, data, k_label: PRNGKey, cycle: jax.Array):
@@ -348,7 +364,8 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
     del data, key, cycle
     nan = jnp.asarray(NAN, jnp.float32)
     return state, {"heldout_accuracy": nan, "return_correlation": nan, "reward_loss": nan,
-                   "top_score": nan, "log_tie": state.label_model.log_tie}
+                   "top_score": nan, "log_tie": state.label_model.log_tie,
+                   "explore_share": nan, "explore_candidates": nan}
 
   def act(state: CycleState, keys: _CycleKeys, record_qpos: bool = False):
     env_state, data = collect(env, lambda o, k: optimizer.act(state.policy, o, k), state.env,

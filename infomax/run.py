@@ -667,6 +667,13 @@ def main(argv=None) -> int:
       summary["heldout_accuracy_last_rounds"] = float(np.mean(accs))
     if corrs:
       summary["return_correlation_last_rounds"] = float(np.mean(corrs))
+    if setup.loop.explore_fraction > 0:
+      # How often the scheme's labelled segments came from the exploration branch, against the
+      # candidates' share (what uniformly random pairs give on average), over every round.
+      for k in ("explore_share", "explore_candidates"):
+        vals = [r[k] for r in rows if r.get(k) is not None]
+        if vals:
+          summary[f"{k}_mean"] = float(np.mean(vals))
   print()
   width = max(len(k) for k in summary)
   for k, v in summary.items():

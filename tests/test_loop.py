@@ -78,6 +78,7 @@ def test_cycle_uses_exactly_its_budget_and_seeds_match():
   # Labelling rounds report diagnostics, other cycles NaN.
   acc = np.asarray(metrics["heldout_accuracy"][0])
   assert np.isnan(acc[1::2]).all() and np.isfinite(np.asarray(metrics["reward_loss"][0, ::2])).all()
+  assert np.isnan(np.asarray(metrics["explore_share"])).all()   # no exploration branch
   # Seed 1 run alone (not vmapped) matches its slot in the vmapped run.
   alone, m_alone = jax.jit(cycle.run)(jax.tree.map(lambda x: x[1], states), cycle_keys[1])
   for a, b in zip(jax.tree.leaves(alone.reward.params), jax.tree.leaves(final.reward.params)):
@@ -96,7 +97,7 @@ def test_hidden_obs_and_exploration_candidates():
   # 8 envs (LoopConfig.explore_fraction): one labelling round of 4 labels, in one program.
   cycle = _small_cycle(num_cycles=2, budget=4, hidden_obs=(1,), explore_fraction=1.0)
   state = cycle.init(jax.random.PRNGKey(0))
-  final, _ = jax.jit(cycle.run)(state, jax.random.split(jax.random.PRNGKey(1), 2))
+  final, metrics = jax.jit(cycle.run)(state, jax.random.split(jax.random.PRNGKey(1), 2))
   seg = np.asarray(jnp.concatenate([final.labels.seg1[:4], final.labels.seg2[:4]]))  # [8, T, 4]
   assert int(final.labels.count) == 4
   assert (seg[..., 1] == 0).all() and seg[..., 0].std() > 0.01   # x moves, y is never seen
@@ -105,6 +106,12 @@ def test_hidden_obs_and_exploration_candidates():
   # probability ~1e-9, so a small segment is one of the branch's.
   small = (np.abs(seg[..., 2:]) <= 0.2 + 1e-6).all(axis=(1, 2))
   assert small.any(), small
+  # The loop's own count of the asked segments that came from the branch agrees (cycle 0 is the
+  # labelling round, cycle 1 is not); the candidates' share is a fraction of the 16 windows.
+  share, pool = np.asarray(metrics["explore_share"]), np.asarray(metrics["explore_candidates"])
+  np.testing.assert_allclose(share[0], small.mean())
+  assert 0 < pool[0] < 1 and float(pool[0] * 16).is_integer(), pool
+  assert np.isnan(share[1]) and np.isnan(pool[1])
 
 
 def test_cycle_with_the_bayesian_last_layer():
