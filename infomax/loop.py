@@ -317,8 +317,7 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
       from_branch = seg.env >= rl.num_envs                                      # [m]
       explore_candidates = jnp.mean(from_branch, dtype=jnp.float32)
       picked = from_branch[query.pairs] & asked[:, None]                        # [t, 2]
-      explore_share = jnp.where(jnp.any(asked), jnp.sum(picked) / (2 * jnp.maximum(
-          jnp.sum(asked), 1)), NAN).astype(jnp.float32)
+      explore_share = jnp.sum(picked) / (2.0 * jnp.sum(asked))                  # 0/0: NaN
     qpos1 = qpos2 = None
     if data.qpos is not None:
       steps = seg.time[:, None] + jnp.arange(query_cfg.segment_length)
