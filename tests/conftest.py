@@ -32,3 +32,19 @@ if _gl is None and not os.environ.get("DISPLAY"):
 import jax  # noqa: E402
 
 jax.config.update("jax_default_matmul_precision", "highest")
+
+# Parallel test workers (pyproject's ``-n auto``). The run is dominated by XLA compilations,
+# which use about one core each, so one worker per usable core (``taskset`` counts) halves the
+# default run on 2 cores (2026-12-18, this 2-core CPU: 1,653 s on one core, 809 s with two
+# workers). At most 4: a worker holds up to about 4 GB. On one core, no workers (``-n 0``: the
+# tests run in this process). PYTEST_XDIST_AUTO_NUM_WORKERS, where set, decides instead.
+_MAX_WORKERS = 4
+
+
+def pytest_xdist_auto_num_workers(config):
+  del config
+  if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
+    return int(os.environ["PYTEST_XDIST_AUTO_NUM_WORKERS"])
+  cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+  cores = cores or 1
+  return 0 if cores < 2 else min(cores, _MAX_WORKERS)
