@@ -34,10 +34,11 @@ import jax  # noqa: E402
 jax.config.update("jax_default_matmul_precision", "highest")
 
 # Parallel test workers (pyproject's ``-n auto``). The run is dominated by XLA compilations,
-# which use about one core each, so one worker per usable core (``taskset`` counts) halves the
-# default run on 2 cores (2026-12-18, this 2-core CPU: 1,653 s pinned to one core; 809 s with two
-# workers, and 959 s in a clean clone's .ci/run, whose slow set then took 616 s). At most 4: a worker holds up to about 4 GB. On one core, no workers (``-n 0``: the
-# tests run in this process). PYTEST_XDIST_AUTO_NUM_WORKERS, where set, decides instead.
+# which use about one core each, so one worker per usable core (``taskset`` counts) brings the
+# default run to about half of what one core takes (2026-12-18, this 2-core CPU: 1,653 s
+# pinned to one core; 809 s with two workers, and 959 s in a clean clone's .ci/run, whose slow
+# set then took 616 s). At most 4: a worker holds up to about 4 GB. On one core, no workers
+# (``-n 0``: the tests run in this process). PYTEST_XDIST_AUTO_NUM_WORKERS, where set, decides.
 _MAX_WORKERS = 4
 
 
