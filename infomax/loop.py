@@ -27,6 +27,7 @@ halves compute what ``step`` does; the cycles between rounds run as chunks of ``
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from typing import Callable, NamedTuple
 
 import jax
@@ -253,6 +254,15 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
     raise ValueError(f"num_candidates={query_cfg.num_candidates} is invalid; allowed: at most "
                      f"{windows} segments of {query_cfg.segment_length} steps per rollout")
   explore_envs = loop.explore_envs(rl.num_envs)
+  if explore_envs and rl.unroll_length % env.agent_steps_per_episode == 0:
+    # The branch starts where the unroll ended; here every unroll ends an episode (at its time
+    # limit), so every branch starts from a reset state (point_nav's preset: the box's centre,
+    # experiments/README.md, 2026-12-18).
+    warnings.warn(
+        f"explore_fraction={loop.explore_fraction}: unroll_length={rl.unroll_length} is a "
+        f"multiple of the episode's {env.agent_steps_per_episode} agent steps, so every "
+        "exploration branch starts from a reset state; its candidates show random actions at "
+        "the start only", stacklevel=2)
   if any(i >= env.observation_size for i in reward_cfg.hidden_obs):
     raise ValueError(f"hidden_obs={reward_cfg.hidden_obs} is invalid; allowed: indices below "
                      f"the observation size {env.observation_size}")

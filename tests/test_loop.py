@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -112,6 +113,25 @@ def test_hidden_obs_and_exploration_candidates():
   np.testing.assert_allclose(share[0], small.mean())
   assert 0 < pool[0] < 1 and float(pool[0] * 16).is_integer(), pool
   assert np.isnan(share[1]) and np.isnan(pool[1])
+
+
+def test_exploration_branch_from_reset_states_warns():
+  # point_nav's preset: 50-step unrolls of 50-step episodes, so every unroll ends at the time
+  # limit and the branch would always start at the box's centre. Building only (no compile).
+  pre = preset("point_nav")
+  env = make_env("point_nav", **pre.env_overrides)
+  loop = LoopConfig(num_cycles=4, label_budget=4, label_every=2, explore_fraction=0.5)
+  query = QueryConfig(segment_length=10, num_candidates=16, top_t=4)
+  for unroll, warns in ((50, True), (100, True), (20, False), (60, False)):
+    rl = dataclasses.replace(pre.rl, num_envs=8, unroll_length=unroll)
+    opt = make_optimizer(env, rl, dataclasses.replace(pre.ppo, num_minibatches=2))
+    with warnings.catch_warnings(record=True) as caught:
+      warnings.simplefilter("always")
+      make_cycle(env, rl, opt, loop, RewardConfig(), query)
+    hits = [w for w in caught if "exploration branch starts from a reset" in str(w.message)]
+    assert bool(hits) == warns, (unroll, [str(w.message) for w in caught])
+    if warns:
+      assert f"unroll_length={unroll}" in str(hits[0].message)
 
 
 def test_cycle_with_the_bayesian_last_layer():
