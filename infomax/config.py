@@ -198,6 +198,13 @@ class LoopConfig:
   0 (default): candidates from the policy's rollout only, as in the seed."""
   explore_scale: float = 0.2
   """Half-width of the exploration branch's uniform random actions (see ``explore_fraction``)."""
+  explore_lead: int = 0
+  """Agent steps the exploration branch first takes with the policy's own (sampled) actions,
+  before its ``unroll_length`` random steps; only the random steps become candidates. Where
+  every unroll ends an episode (point_nav's preset), the branch otherwise starts from a reset
+  state every round; with a lead of half an episode it branches off half-way along the policy's
+  path. It costs explore_envs x explore_lead x action_repeat more env steps a round. 0: the
+  branch starts where the policy's unroll ended."""
 
   def __post_init__(self):
     _positive(self, "num_cycles", "label_budget", "label_every", "anneal_scale",
@@ -205,6 +212,7 @@ class LoopConfig:
     _check(0 <= self.explore_fraction <= 1, "explore_fraction", self.explore_fraction,
            "0 <= value <= 1")
     _check(0 < self.explore_scale <= 1, "explore_scale", self.explore_scale, "0 < value <= 1")
+    _check(self.explore_lead >= 0, "explore_lead", self.explore_lead, "value >= 0")
     _check(self.schedule in LABEL_SCHEDULES, "schedule", self.schedule, ", ".join(LABEL_SCHEDULES))
 
   def explore_envs(self, num_envs: int) -> int:

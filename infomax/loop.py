@@ -254,7 +254,8 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
     raise ValueError(f"num_candidates={query_cfg.num_candidates} is invalid; allowed: at most "
                      f"{windows} segments of {query_cfg.segment_length} steps per rollout")
   explore_envs = loop.explore_envs(rl.num_envs)
-  if explore_envs and rl.unroll_length % env.agent_steps_per_episode == 0:
+  if (explore_envs and not loop.explore_lead
+      and rl.unroll_length % env.agent_steps_per_episode == 0):
     # The branch starts where the unroll ended; here every unroll ends an episode (at its time
     # limit), so every branch starts from a reset state (point_nav's preset: the box's centre,
     # experiments/README.md, 2026-12-18).
@@ -262,7 +263,8 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
         f"explore_fraction={loop.explore_fraction}: unroll_length={rl.unroll_length} is a "
         f"multiple of the episode's {env.agent_steps_per_episode} agent steps, so every "
         "exploration branch starts from a reset state; its candidates show random actions at "
-        "the start only", stacklevel=2)
+        "the start only (LoopConfig.explore_lead moves it along the policy's path)",
+        stacklevel=2)
   if any(i >= env.observation_size for i in reward_cfg.hidden_obs):
     raise ValueError(f"hidden_obs={reward_cfg.hidden_obs} is invalid; allowed: indices below "
                      f"the observation size {env.observation_size}")
@@ -301,6 +303,10 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
                             data.dist_params)
       return action, ActExtras(raw_action=action, log_prob=zeros, dist_params=params)
     branch = jax.tree.map(lambda x: x[:explore_envs], state.env)
+    if loop.explore_lead:
+      # First along the policy's own path (LoopConfig.explore_lead); only what follows is kept.
+      branch, _ = collect(env, lambda o, k: optimizer.act(state.policy, o, k), branch,
+                          jax.random.fold_in(key, 1), loop.explore_lead)
     _, extra = collect(env, random_act, branch, key, rl.unroll_length,
                        record_qpos=data.qpos is not None)
     return jax.tree.map(lambda a, b: jnp.concatenate([a, b.astype(a.dtype)], axis=1), data, extra)

@@ -652,7 +652,8 @@ def main(argv=None) -> int:
     # The exploration branch's env steps (LoopConfig.explore_fraction), beside the policy's.
     loop = setup.loop
     summary["explore_env_steps"] = (loop.num_rounds * loop.explore_envs(setup.rl.num_envs) *
-                                    setup.rl.unroll_length * setup.env.action_repeat)
+                                    (setup.rl.unroll_length + loop.explore_lead) *
+                                    setup.env.action_repeat)
   summary.update({f"eval_{k}_mean": float(v.mean()) for k, v in ev.items() if k.startswith("final_")})
   if not args.true_reward:
     last = {s: [r for r in rows if r["seed"] == args.seed + s] for s in range(args.seeds)}

@@ -122,8 +122,10 @@ def test_exploration_branch_from_reset_states_warns():
   env = make_env("point_nav", **pre.env_overrides)
   loop = LoopConfig(num_cycles=4, label_budget=4, label_every=2, explore_fraction=0.5)
   query = QueryConfig(segment_length=10, num_candidates=16, top_t=4)
-  for unroll, warns in ((50, True), (100, True), (20, False), (60, False)):
+  for unroll, lead, warns in ((50, 0, True), (100, 0, True), (20, 0, False), (60, 0, False),
+                             (50, 25, False)):          # the lead moves the branch's start
     rl = dataclasses.replace(pre.rl, num_envs=8, unroll_length=unroll)
+    loop = dataclasses.replace(loop, explore_lead=lead)
     opt = make_optimizer(env, rl, dataclasses.replace(pre.ppo, num_minibatches=2))
     with warnings.catch_warnings(record=True) as caught:
       warnings.simplefilter("always")
@@ -183,6 +185,8 @@ def test_inconsistent_config_names_the_value():
       [0, 1, 128, 256]
   with pytest.raises(ValueError, match="explore_scale"):
     LoopConfig(explore_scale=0.0)
+  with pytest.raises(ValueError, match="explore_lead=-1 is invalid"):
+    LoopConfig(explore_lead=-1)
 
 
 def _cli(out, *extra):
