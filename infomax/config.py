@@ -202,9 +202,12 @@ class LoopConfig:
   """Agent steps the exploration branch first takes with the policy's own (sampled) actions,
   before its ``unroll_length`` random steps; only the random steps become candidates. Where
   every unroll ends an episode (point_nav's preset), the branch otherwise starts from a reset
-  state every round; with a lead of half an episode it branches off half-way along the policy's
-  path. It costs explore_envs x explore_lead x action_repeat more env steps a round. 0: the
-  branch starts where the policy's unroll ended."""
+  state every round; with a lead L it branches off L steps along the policy's path. Candidate
+  windows never cross an episode's end, so keep L + segment_length within the episode: on
+  point_nav (50-step episodes, 25-step segments) L = 10 leaves each branch environment 16
+  windows, all off the start, while L = 25 leaves 2, one of them back at the start. It costs
+  explore_envs x explore_lead x action_repeat more env steps a round. 0: the branch starts
+  where the policy's unroll ended."""
 
   def __post_init__(self):
     _positive(self, "num_cycles", "label_budget", "label_every", "anneal_scale",
