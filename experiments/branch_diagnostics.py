@@ -40,20 +40,17 @@ def main() -> None:
   a = ap.parse_args()
 
   import jax
-  import jax.numpy as jnp
   import numpy as np
 
   import common
   from infomax import collect
-  from infomax.loop import reward_view
-  from infomax.policy import ActExtras
+  from infomax.loop import explore_branch, reward_view
 
   spec = common.RunSpec(env="point_nav", scheme="infogain", eval_points=10,
                         loop=("explore_fraction=0.5", *a.loop), reward=tuple(a.reward),
                         query={"chunk_size": 1})
   built = common.Built(spec)
   cycle, rl, loop, env = built.program, built.rl, built.loop, built.env
-  num_branch = loop.explore_envs(rl.num_envs)
   if max(a.rounds) >= len(built.per_round):
     raise SystemExit(f"--rounds {max(a.rounds)} is invalid; allowed: below "
                      f"{len(built.per_round)} (the preset's labelling rounds)")
@@ -70,23 +67,9 @@ def main() -> None:
       done += todo
     policy = lambda o, k: cycle.optimizer.act(state.policy, o, k)  # noqa: E731
     for rep in range(a.redraws):
-      key, k_roll, k_lead, k_branch, k_prop, k_score, k_pred = jax.random.split(key, 7)
+      key, k_roll, k_branch, k_prop, k_score, k_pred = jax.random.split(key, 6)
       end, data = collect(env, policy, state.env, k_roll, rl.unroll_length)
-
-      def random_act(obs, k):
-        act = loop.explore_scale * jax.random.uniform(k, (obs.shape[0], env.action_size),
-                                                      minval=-1.0, maxval=1.0)
-        zeros = jnp.zeros(obs.shape[:1], act.dtype)
-        params = jax.tree.map(lambda p: jnp.zeros(obs.shape[:1] + p.shape[2:], p.dtype),
-                              data.dist_params)
-        return act, ActExtras(raw_action=act, log_prob=zeros, dist_params=params)
-
-      start = jax.tree.map(lambda x: x[:num_branch], end)
-      if loop.explore_lead:
-        start, _ = collect(env, policy, start, k_lead, loop.explore_lead)
-      _, extra = collect(env, random_act, start, k_branch, rl.unroll_length)
-      both = jax.tree.map(lambda u, v: jnp.concatenate([u, v.astype(u.dtype)], axis=1), data,
-                          extra)
+      both = explore_branch(env, policy, loop, end, data, k_branch)   # as the loop does
       cand = cycle.selector.propose(reward_view(both, state.feature_norm, built.reward), k_prop)
       seg, pairs = cand.segments, np.asarray(cand.pairs)
       scores = np.asarray(cycle.selector.score_segments(state.reward.params, state.label_model,

@@ -39,7 +39,8 @@ Teachers (``infomax.labelers``)
 The cycle (``infomax.loop``)
   ``make_cycle(env, RLConfig, optimizer, LoopConfig, RewardConfig, QueryConfig, TeacherConfig)
   -> Cycle(init, step, run, run_seeds)``: rollout, policy update on r_hat, query, label, reward
-  fit, as one pure function.
+  fit, as one pure function. ``explore_branch(env, act, LoopConfig, env_state, data[T, B], key)
+  -> data[T, B + E]``: the candidates' exploration branch appended to a rollout.
 
 Several devices and hosts (``infomax.sharding``)
   ``shard(cycle_or_trainer, make_mesh(num_devices, seed_devices)) -> ShardedProgram``: the same
@@ -51,7 +52,7 @@ from infomax.config import (LoopConfig, NetworkConfig, PPOConfig, QueryConfig, R
                             RLConfig, TRPOConfig)
 from infomax.envs import ENV_NAMES, Env, make_env
 from infomax.labelers import TeacherConfig, label, teacher_preset
-from infomax.loop import Cycle, CycleState, labels_per_round, make_cycle
+from infomax.loop import Cycle, CycleState, explore_branch, labels_per_round, make_cycle
 from infomax.policy import PolicyOptimizer, PolicyState, make_ppo, make_trpo
 from infomax.presets import Preset, preset
 from infomax.query import QuerySelector, make_query_selector
@@ -62,11 +63,10 @@ from infomax.types import Transition
 
 __all__ = [
     "Cycle", "CycleState", "ENV_NAMES", "Env", "LabelBuffer", "LastLayer", "LoopConfig",
-    "MeanField",
-    "NetworkConfig", "PPOConfig", "PolicyOptimizer", "PolicyState", "Preset", "QueryConfig",
-    "QuerySelector", "RLConfig", "RLState", "RewardConfig", "RewardModel", "TRPOConfig",
-    "TeacherConfig", "Trainer", "Transition", "collect", "episode_stats", "evaluate", "label",
-    "labels_per_round", "make_cycle", "make_env", "make_optimizer", "make_ppo",
-    "make_query_selector", "make_reward_model", "make_trainer", "make_trpo", "preset",
-    "teacher_preset",
+    "MeanField", "NetworkConfig", "PPOConfig", "PolicyOptimizer", "PolicyState", "Preset",
+    "QueryConfig", "QuerySelector", "RLConfig", "RLState", "RewardConfig", "RewardModel",
+    "TRPOConfig", "TeacherConfig", "Trainer", "Transition", "collect", "episode_stats",
+    "evaluate", "explore_branch", "label", "labels_per_round", "make_cycle", "make_env",
+    "make_optimizer", "make_ppo", "make_query_selector", "make_reward_model", "make_trainer",
+    "make_trpo", "preset", "teacher_preset",
 ]

@@ -46,8 +46,8 @@ from infomax.reward.model import RewardModel, make_reward_model
 from infomax.reward.policy_reward import PolicyReward, RewardNormalizer, make_policy_reward
 from infomax.reward.preference import ANSWER_CANT_TELL, answer_to_label, preference_probability
 from infomax.reward.train import RewardState
-from infomax.rollout import collect, episode_stats
-from infomax.types import PRNGKey
+from infomax.rollout import ActFn, collect, episode_stats
+from infomax.types import PRNGKey, Transition
 
 NAN = float("nan")
 
@@ -223,6 +223,46 @@ def _pearson(x: jax.Array, y: jax.Array) -> jax.Array:
   return jnp.sum(xc * yc) / jnp.sqrt(jnp.sum(xc**2) * jnp.sum(yc**2) + 1e-12)
 
 
+def explore_branch(env: Env, act: ActFn, loop: LoopConfig, env_state: State, data: Transition,
+                   key: PRNGKey) -> Transition:
+  """``data`` with the exploration branch appended along the env axis (``LoopConfig``).
+
+  The branch starts from the first ``E = loop.explore_envs(B)`` environments of ``env_state``
+  (where the unroll that made ``data`` ended), follows ``act`` (the policy) for
+  ``loop.explore_lead`` steps, which are dropped, then takes ``T`` steps of i.i.d. actions
+  uniform in [-explore_scale, explore_scale]^action_size. Those steps are recorded with zero
+  ``log_prob`` and ``dist_params``, and with physics positions where ``data`` has them.
+
+  Args:
+    env: the batched environment.
+    act: the policy, ``act(obs[E, obs_dim], key) -> (action, ActExtras)`` (``rollout.collect``).
+    loop: ``explore_fraction``, ``explore_scale`` and ``explore_lead``.
+    env_state: the B environments' state after the unroll.
+    data: the unroll, a time-major [T, B] ``Transition``.
+    key: PRNG key (the lead walks on ``fold_in(key, 1)``).
+
+  Returns:
+    a [T, B + E] ``Transition``: ``data``'s B environments, then the branch's E.
+  """
+  unroll_length, num_envs = data.done.shape
+  branch_envs = loop.explore_envs(num_envs)
+
+  def random_act(obs, k):
+    action = loop.explore_scale * jax.random.uniform(
+        k, (obs.shape[0], env.action_size), minval=-1.0, maxval=1.0)
+    zeros = jnp.zeros(obs.shape[:1], action.dtype)
+    params = jax.tree.map(lambda p: jnp.zeros(obs.shape[:1] + p.shape[2:], p.dtype),
+                          data.dist_params)
+    return action, ActExtras(raw_action=action, log_prob=zeros, dist_params=params)
+
+  branch = jax.tree.map(lambda x: x[:branch_envs], env_state)
+  if loop.explore_lead:
+    branch, _ = collect(env, act, branch, jax.random.fold_in(key, 1), loop.explore_lead)
+  _, extra = collect(env, random_act, branch, key, unroll_length,
+                     record_qpos=data.qpos is not None)
+  return jax.tree.map(lambda a, b: jnp.concatenate([a, b.astype(a.dtype)], axis=1), data, extra)
+
+
 def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopConfig,
                reward_cfg: RewardConfig, query_cfg: QueryConfig,
                teacher: TeacherConfig = TeacherConfig()) -> Cycle:
@@ -293,23 +333,9 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
         cycle=jnp.zeros((), jnp.int32), queries=jnp.zeros((), jnp.int32),
         skipped=jnp.zeros((), jnp.int32))
 
-  def explore(state: CycleState, data, key: PRNGKey):
-    """``data`` with ``explore_envs`` more environments: a branch of random actions."""
-    def random_act(obs, k):
-      action = loop.explore_scale * jax.random.uniform(
-          k, (obs.shape[0], env.action_size), minval=-1.0, maxval=1.0)
-      zeros = jnp.zeros(obs.shape[:1], action.dtype)
-      params = jax.tree.map(lambda p: jnp.zeros(obs.shape[:1] + p.shape[2:], p.dtype),
-                            data.dist_params)
-      return action, ActExtras(raw_action=action, log_prob=zeros, dist_params=params)
-    branch = jax.tree.map(lambda x: x[:explore_envs], state.env)
-    if loop.explore_lead:
-      # First along the policy's own path (LoopConfig.explore_lead); only what follows is kept.
-      branch, _ = collect(env, lambda o, k: optimizer.act(state.policy, o, k), branch,
-                          jax.random.fold_in(key, 1), loop.explore_lead)
-    _, extra = collect(env, random_act, branch, key, rl.unroll_length,
-                       record_qpos=data.qpos is not None)
-    return jax.tree.map(lambda a, b: jnp.concatenate([a, b.astype(a.dtype)], axis=1), data, extra)
+  def explore(state: CycleState, data: Transition, key: PRNGKey) -> Transition:
+    return explore_branch(env, lambda o, k: optimizer.act(state.policy, o, k), loop, state.env,
+                          data, key)
 
   def pose(state: CycleState, data, keys: _RoundKeys, cycle: jax.Array,
            cycle_metrics: dict) -> LabelRequest:

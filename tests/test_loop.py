@@ -136,6 +136,44 @@ def test_exploration_branch_from_reset_states_warns():
       assert f"unroll_length={unroll}" in str(hits[0].message)
 
 
+def test_explore_branch_known_answers():
+  # loop.explore_branch on point_nav, 8 envs of 6-step unrolls, half of them branching with
+  # uniform actions of half-width 0.1: the policy's columns pass through unchanged; the branch's
+  # actions are the known uniform draws of collect's per-step keys; with a lead of 3 steps the
+  # branch starts where 3 policy steps from the unroll's end states lead (a slow reference).
+  from infomax.loop import explore_branch
+  from infomax.rollout import collect
+
+  pre = preset("point_nav")
+  env = make_env("point_nav", **pre.env_overrides)
+  rl = dataclasses.replace(pre.rl, num_envs=8, unroll_length=6)
+  opt = make_optimizer(env, rl, dataclasses.replace(pre.ppo, num_minibatches=2))
+  policy = opt.init(jax.random.PRNGKey(0))
+  act = lambda o, k: opt.act(policy, o, k)  # noqa: E731
+  end, data = jax.jit(lambda s, k: collect(env, act, s, k, 6))(
+      env.reset(jax.random.split(jax.random.PRNGKey(1), 8)), jax.random.PRNGKey(2))
+  key = jax.random.PRNGKey(3)
+  first4 = jax.tree.map(lambda x: x[:4], end)
+  for lead in (0, 3):
+    loop = LoopConfig(explore_fraction=0.5, explore_scale=0.1, explore_lead=lead)
+    both = jax.jit(lambda s, d, k: explore_branch(env, act, loop, s, d, k))(end, data, key)
+    assert both.obs.shape == (6, 12, env.observation_size) and both.done.shape == (6, 12)
+    for a, b in zip(jax.tree.leaves(jax.tree.map(lambda x: x[:, :8], both)),
+                    jax.tree.leaves(data)):
+      np.testing.assert_array_equal(a, b)
+    step_keys = jax.random.split(key, 6)
+    want = 0.1 * jax.vmap(lambda k: jax.random.uniform(k, (4, env.action_size), minval=-1.0,
+                                                       maxval=1.0))(step_keys)
+    np.testing.assert_allclose(both.action[:, 8:], want, rtol=1e-6)
+    assert (np.asarray(both.log_prob[:, 8:]) == 0).all()
+    assert all((np.asarray(p[:, 8:]) == 0).all() for p in jax.tree.leaves(both.dist_params))
+    start = (first4 if not lead else
+             collect(env, act, first4, jax.random.fold_in(key, 1), lead)[0])
+    np.testing.assert_allclose(both.obs[0, 8:], start.obs, rtol=1e-6)
+  # The lead moved the start: the policy's steps are not the unroll's end.
+  assert not np.allclose(start.obs, first4.obs)
+
+
 def test_cycle_with_the_bayesian_last_layer():
   # RewardConfig.model="laplace" with its closed-form information gain: two rounds of 4 labels
   # in one program; the output weights' covariance is refitted after each fit, so it ends
