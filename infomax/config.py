@@ -396,6 +396,12 @@ class QueryConfig:
   a greedy pick multiplies a pair's score by this factor for every chosen pair it shares a
   segment with (0: reuse a segment only when no fresh pair is left;
   ``candidates.select_diverse``)."""
+  joint_batch: bool = False
+  """infogain on the last layer (``RewardConfig.model="laplace"``): False (default) takes the top
+  t pairs by their own information gain, as the seed does; True picks them one by one, each by
+  its information gain given the curvature of the pairs picked before it, so a batch does not
+  spend t labels on one feature direction (``laplace_gain.laplace_joint_select``; with
+  ``power_beta`` each pick is drawn as power acquisition draws)."""
 
   def __post_init__(self):
     _check(self.scheme in QUERY_SCHEMES, "scheme", self.scheme, ", ".join(QUERY_SCHEMES))
@@ -422,6 +428,10 @@ class QueryConfig:
     _check(self.random_rounds >= 0, "random_rounds", self.random_rounds, "an integer >= 0")
     _check(0 <= self.segment_reuse_penalty <= 1, "segment_reuse_penalty",
            self.segment_reuse_penalty, "0 <= value <= 1")
+    _check(not self.joint_batch or self.scheme == "infogain", "joint_batch", self.joint_batch,
+           "False unless scheme='infogain'")
+    _check(not self.joint_batch or self.segment_reuse_penalty == 1, "segment_reuse_penalty",
+           self.segment_reuse_penalty, "1 with joint_batch=True (the joint gain spreads the batch)")
 
   @property
   def pairs_per_round(self) -> int:

@@ -11,7 +11,7 @@ import pytest
 
 from infomax.config import QueryConfig, RewardConfig
 from infomax.query import (laplace_gain, laplace_gain_reference, laplace_gain_segments,
-                           make_query_selector, outcome_curvature, outcome_log_probs,
+                           laplace_joint_select, make_query_selector, outcome_curvature, outcome_log_probs,
                            rank_one_kls)
 from infomax.query.selector import Candidates
 from infomax.query.candidates import Segments
@@ -144,6 +144,93 @@ def test_selector_schemes_on_the_last_layer(scheme):
                                        env=zeros), pairs=index)
   query = jax.jit(sel.select)(state.params, label_model, cands, key)
   assert query.seg1.shape == (3,) + segments.shape[1:] and bool(query.valid.all())
+
+
+def test_joint_select_against_dense_conditioning_and_duplicates():
+  # laplace_joint_select against a slow reference: pick k's gains from a dense
+  # Sigma_k = (Sigma^-1 + sum_{l<k} h_l g_l g_l^T)^-1 in float64, on the fitted posterior (where
+  # these pairs are ordered with confidence, h s ~ 1e-3) and on the prior (h s ~ 100). Segment 8
+  # is a copy of segment a of the prior's best pair (a, b) of the first 8, so (a, b) and (8, b)
+  # have one g: on the prior the top t takes both copies, the joint pick takes one and then
+  # scores the other at s / (1 + h s).
+  from infomax.query.candidates import select_top
+  from infomax.query.label_model import outcome_scores, predictive_log_probs
+
+  model, buf, state, _, _ = _fitted(True)
+  prior = model.init(jax.random.PRNGKey(2)).params
+  psi, key, t = jnp.float32(-1.0), jax.random.PRNGKey(5), 4
+  eight = jnp.concatenate([buf.seg1[:4], buf.seg2[:4]])
+  pairs8 = jnp.array([[i, j] for i in range(8) for j in range(i + 1, 8)], jnp.int32)
+  a, b = np.asarray(pairs8[np.argmax(laplace_gain_segments(prior, eight, pairs8, key, psi,
+                                                           num_samples=8))]).tolist()
+  segments = jnp.concatenate([eight, eight[a:a + 1]])                      # [9, T, D]
+  index = jnp.array([[i, j] for i in range(9) for j in range(i + 1, 9)], jnp.int32)
+  select = jax.jit(lambda q, s: laplace_joint_select(q, s, index, key, psi, num_samples=8,
+                                                     top_t=t))
+  for q in (state.params, prior):
+    chosen, valid, gain = select(q, segments)
+    chosen, gain = np.asarray(chosen), np.asarray(gain)
+    plain = np.asarray(laplace_gain_segments(q, segments, index, key, psi, num_samples=8))
+    assert bool(valid.all()) and len(set(chosen)) == t
+    assert chosen[0] == plain.argmax()
+    np.testing.assert_allclose(gain[0], plain.max(), rtol=1e-5)
+    with jax.enable_x64(True):
+      phi = np.asarray(laplace.segment_features(q.net, segments), np.float64)
+      scale = np.asarray(q.scale, np.float64)
+      g = phi[index[:, 0]] - phi[index[:, 1]]
+      d_bar = jnp.asarray(g @ np.asarray(laplace.head_mean(q), np.float64))
+      h = np.asarray(outcome_curvature(d_bar, jnp.float64(-1.0)))
+      c = outcome_scores(d_bar, jnp.float64(-1.0))
+      heads = np.asarray(laplace.sample_heads(q, key, 8), np.float64)
+      ret = phi @ heads.T
+      probs = np.exp(np.asarray(predictive_log_probs(
+          jnp.asarray((ret[index[:, 0]] - ret[index[:, 1]]).T), jnp.float64(-1.0))))
+      prec = np.linalg.inv(scale @ scale.T)
+      for k in range(t):
+        s = np.einsum("nh,hk,nk->n", g, np.linalg.inv(prec), g)
+        ig = np.sum(probs * np.asarray(rank_one_kls(jnp.asarray(s), jnp.asarray(h), c)), -1)
+        ig[chosen[:k]] = -np.inf
+        assert ig.argmax() == chosen[k], (k, ig.argmax(), chosen[k])
+        np.testing.assert_allclose(gain[k], ig.max(), rtol=1e-3)
+        prec = prec + h[chosen[k]] * np.outer(g[chosen[k]], g[chosen[k]])
+  # On the prior: the best pair's twin is the plain top t's second pick; the joint rule does
+  # not take it within t = 4, and its gain after the first pick has fallen.
+  pair_of = {tuple(p): n for n, p in enumerate(np.asarray(index).tolist())}
+  best, twin = pair_of[a, b], pair_of[tuple(sorted((b, 8)))]
+  np.testing.assert_allclose(plain[best], plain[twin], rtol=1e-5)
+  top = np.asarray(select_top(jnp.asarray(plain), index, t)[0])
+  assert chosen[0] == best and set(top[:2]) == {best, twin}, (top, best, twin)
+  assert twin not in chosen
+  assert gain[1] < 0.9 * plain[twin]
+
+
+def test_joint_batch_in_the_selector_and_its_validation():
+  _, buf, state, _, _ = _fitted(True)
+  segments = jnp.concatenate([buf.seg1[:4], buf.seg2[:4]])
+  index = jnp.array([[i, j] for i in range(8) for j in range(i + 1, 8)], jnp.int32)
+  zeros = jnp.zeros(8, jnp.int32)
+  cands = Candidates(segments=Segments(features=segments,
+                                       true_reward=jnp.zeros(segments.shape[:2]), time=zeros,
+                                       env=zeros), pairs=index)
+  key = jax.random.PRNGKey(9)
+  for beta in (None, 2.0):
+    cfg = QueryConfig(num_candidates=8, top_t=3, num_samples=8, joint_batch=True,
+                      power_beta=beta)
+    sel = make_query_selector(cfg, RewardConfig(model="laplace"))
+    label_model = sel.init_label_model()
+    select = jax.jit(sel.select)
+    query = select(state.params, label_model, cands, key)
+    assert bool(query.valid.all()) and len(set(np.asarray(query.index).tolist())) == 3
+    assert (np.diff(np.asarray(query.score)) <= 1e-7).all() or beta is not None
+    select(state.params, label_model, cands._replace(
+        segments=cands.segments._replace(features=segments + 0.01)), key)
+    assert select._cache_size() == 1
+  with pytest.raises(ValueError, match="joint_batch=True is invalid with model='bnn'"):
+    make_query_selector(QueryConfig(joint_batch=True), RewardConfig(model="bnn"))
+  with pytest.raises(ValueError, match="joint_batch=True is invalid"):
+    QueryConfig(scheme="bald", joint_batch=True)
+  with pytest.raises(ValueError, match="segment_reuse_penalty=0.5 is invalid"):
+    QueryConfig(joint_batch=True, segment_reuse_penalty=0.5)
 
 
 def test_infogain_rejects_the_mlp_naming_the_valid_models():

@@ -9,7 +9,8 @@
   estimator each pair's KL is then an S x S quadratic form in one Gram matrix of all m S
   gradients (``method="gram"``).
 - ``laplace_gain``: the same one-step expected KL on the Bayesian last layer
-  (``reward.laplace``), in closed form: a rank-one Newton update of a full-covariance Gaussian.
+  (``reward.laplace``), in closed form: a rank-one Newton update of a full-covariance Gaussian;
+  ``laplace_joint_select`` picks a batch greedily by each pair's gain given the earlier picks.
 - ``bald``: the exact mutual information I(mu; theta) from posterior samples
   (``bald_segments``: from the segments' returns); ``bald_members``: the same with an
   ensemble's members as equally weighted particles, where it is exactly the expected KL of the
@@ -46,7 +47,8 @@ from infomax.query.info_gain import (InfoGainTerms, gradient_step_kl, info_gain,
                                      info_gain_terms_from_noise, info_gain_terms_from_segments,
                                      info_gain_terms_segments, kl_hessian_diag, second_order_kl)
 from infomax.query.laplace_gain import (laplace_gain, laplace_gain_reference,
-                                        laplace_gain_segments, rank_one_kls)
+                                        laplace_gain_segments, laplace_joint_select,
+                                        rank_one_kls)
 from infomax.query.label_model import (LEFT_OUTCOME, NUM_OUTCOMES, RIGHT_OUTCOME, TIE_OUTCOME,
                                        LabelModel, fit_label_model,
                                        fit_label_model_particles, fit_log_tie, outcome_curvature,
@@ -68,7 +70,7 @@ __all__ = [
     "info_gain", "info_gain_reference", "info_gain_segments", "info_gain_terms",
     "info_gain_terms_from_noise", "info_gain_terms_from_segments", "info_gain_terms_segments",
     "init_label_model", "kl_hessian_diag", "laplace_gain", "laplace_gain_reference",
-    "laplace_gain_segments", "label_outcomes", "make_query_selector",
+    "laplace_gain_segments", "laplace_joint_select", "label_outcomes", "make_query_selector",
     "mutual_information", "num_all_pairs", "outcome_curvature", "outcome_log_probs",
     "outcome_scores",
     "pair_indices", "perturb", "posterior_noise", "power_scores", "predicted_return", "predictive_information",

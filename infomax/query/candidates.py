@@ -170,6 +170,12 @@ def select_top(scores: jax.Array, pairs: jax.Array, top_t: int) -> tuple[jax.Arr
   return index.astype(jnp.int32), top > -jnp.inf
 
 
+def distinct_pairs(pairs: jax.Array) -> jax.Array:
+  """[N] bool: False for self-pairs and for all but the first copy of a repeated pair (as
+  ``select_top`` treats them)."""
+  return _competing_scores(jnp.zeros(pairs.shape[:1]), pairs) > -jnp.inf
+
+
 def _competing_scores(scores: jax.Array, pairs: jax.Array) -> jax.Array:
   """``scores`` with -inf for self-pairs, NaNs and all but the best copy of a repeated pair."""
   lo, hi = jnp.minimum(pairs[:, 0], pairs[:, 1]), jnp.maximum(pairs[:, 0], pairs[:, 1])

@@ -33,6 +33,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from infomax.query.candidates import distinct_pairs
 from infomax.query.info_gain import InfoGainTerms
 from infomax.query.label_model import outcome_curvature, outcome_scores, predictive_log_probs
 from infomax.reward import laplace
@@ -125,3 +126,71 @@ def laplace_gain_reference(q: laplace.LastLayer, pair: jax.Array, key: PRNGKey,
                 + jnp.linalg.slogdet(cov)[1] - jnp.linalg.slogdet(cov_new)[1])
     gain = gain + probs[k] * kl
   return gain
+
+
+def laplace_joint_select(q: laplace.LastLayer, segments: jax.Array, index: jax.Array,
+                         key: PRNGKey, log_tie: jax.Array, *, num_samples: int, top_t: int,
+                         noise: jax.Array | None = None, power_beta: float | None = None
+                         ) -> tuple[jax.Array, jax.Array, jax.Array]:
+  """The t pairs picked greedily by information gain given the pairs picked before them.
+
+  The top t of ``laplace_gain_segments`` scores every pair against the same posterior, so pairs
+  along one feature direction g all score high and their labels teach the same thing. Here pick
+  k scores each pair against Sigma_k, the covariance after the curvature of picks 1..k-1:
+
+      Sigma_{k+1} = (Sigma_k^-1 + h_k g_k g_k^T)^-1
+                  = Sigma_k - h_k Sigma_k g_k g_k^T Sigma_k / (1 + h_k s_k),
+
+  which needs no label, since h depends on the mean difference only
+  (``label_model.outcome_curvature``). The mean, the outcome scores c_mu and the label model's
+  probabilities stay those of q. Pick 1 is the top pair of ``laplace_gain_segments``; a pair
+  whose g lies in the span of the picks' gs scores less than before, one along a fresh direction
+  as before. With S_k = Phi Sigma_k Phi^T over the m segments ([m, m]; pair (i, j) has
+  s = S_ii + S_jj - 2 S_ij) the update is rank one in S, so a pick costs O(m^2 + N).
+
+  Args:
+    q: the posterior ``LastLayer``.
+    segments: the candidate segments [m, T, D].
+    index: the pairs as segment indices [N, 2] int32.
+    key: PRNG key of the S draws w_s for the label model.
+    log_tie: psi, scalar.
+    num_samples: S, static.
+    top_t: t, static.
+    noise: with ``power_beta``, Gumbel noise [N] fixed for the round: pick k takes the largest
+      power_beta log IG_k + noise (the first pick is power acquisition's,
+      ``candidates.power_scores``); None takes the largest IG_k.
+    power_beta: see ``noise``.
+
+  Returns:
+    ``(chosen, valid, gain)``: indices into the N pairs in pick order [t] int32; False where no
+    pair was left [t] bool; each pick's information gain given the earlier picks, nats, [t].
+  """
+  phi = laplace.segment_features(q.net, segments)                     # [m, H]
+  heads = laplace.sample_heads(q, key, num_samples)                   # [S, H]
+  i, j = index[:, 0], index[:, 1]
+  g = phi[i] - phi[j]
+  d_bar = g @ laplace.head_mean(q)
+  returns = phi @ heads.T                                             # [m, S]
+  probs = jnp.exp(predictive_log_probs((returns[i] - returns[j]).T, log_tie))  # [N, 3]
+  h = outcome_curvature(d_bar, log_tie)
+  c = outcome_scores(d_bar, log_tie)
+  a = phi @ q.scale
+  cov_seg = a @ a.T                                                   # Phi Sigma Phi^T, [m, m]
+  allowed = distinct_pairs(index)
+
+  def pick(k, carry):
+    cov_seg, chosen, valid, gain, taken = carry
+    s = jnp.maximum(cov_seg[i, i] + cov_seg[j, j] - 2.0 * cov_seg[i, j], 0.0)
+    ig = jnp.sum(probs * rank_one_kls(s, h, c), axis=-1)
+    rank = ig if noise is None else power_beta * jnp.log(jnp.maximum(ig, 0.0)) + noise
+    rank = jnp.where(taken | ~allowed | jnp.isnan(rank), -jnp.inf, rank)
+    p = jnp.argmax(rank).astype(jnp.int32)
+    v = cov_seg[:, i[p]] - cov_seg[:, j[p]]                             # Phi Sigma_k g_p
+    cov_seg = cov_seg - (h[p] / (1.0 + h[p] * s[p])) * jnp.outer(v, v)
+    return (cov_seg, chosen.at[k].set(p), valid.at[k].set(rank[p] > -jnp.inf),
+            gain.at[k].set(ig[p]), taken.at[p].set(True))
+
+  init = (cov_seg, jnp.zeros((top_t,), jnp.int32), jnp.zeros((top_t,), bool),
+          jnp.zeros((top_t,), cov_seg.dtype), jnp.zeros(index.shape[:1], bool))
+  _, chosen, valid, gain, _ = jax.lax.fori_loop(0, top_t, pick, init)
+  return chosen, valid, gain

@@ -24,7 +24,8 @@ from infomax.query.baselines import (ensemble_disagreement, ensemble_disagreemen
                                      random_scores)
 from infomax.query.epig import epig, epig_segments
 from infomax.query.info_gain import info_gain, info_gain_segments
-from infomax.query.laplace_gain import laplace_gain, laplace_gain_segments
+from infomax.query.laplace_gain import (laplace_gain, laplace_gain_segments,
+                                        laplace_joint_select)
 from infomax.query.posterior import perturb, posterior_noise
 from infomax.reward import laplace
 from infomax.reward.buffer import LabelBuffer
@@ -53,7 +54,8 @@ class Query(NamedTuple):
   Attributes:
     index: indices into ``Candidates.pairs``, [t] int32.
     pairs: segment indices, [t, 2] int32.
-    score: the scheme's score of each pair, [t].
+    score: the scheme's score of each pair, [t] (with ``joint_batch``, its gain given the
+      earlier picks).
     valid: False for padding when fewer than t distinct pairs exist, [t] bool.
     seg1: left segments (o, a), [t, T, D].
     seg2: right segments, [t, T, D].
@@ -97,6 +99,16 @@ class QuerySelector(NamedTuple):
   select: Callable[[Any, lm.LabelModel, Candidates, PRNGKey], Query]
 
 
+def _query(candidates: Candidates, index: jax.Array, valid: jax.Array,
+           score: jax.Array) -> Query:
+  segments = candidates.segments
+  chosen = candidates.pairs[index]
+  i, j = chosen[:, 0], chosen[:, 1]
+  return Query(index=index, pairs=chosen, score=score, valid=valid,
+               seg1=segments.features[i], seg2=segments.features[j],
+               true_reward1=segments.true_reward[i], true_reward2=segments.true_reward[j])
+
+
 def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySelector:
   """Builds the query scheme ``cfg.scheme`` for a reward model ``reward_cfg.model``.
 
@@ -109,6 +121,9 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
   if reward_cfg.model not in allowed:
     raise ValueError(f"model={reward_cfg.model!r} is invalid for query scheme {cfg.scheme!r}; "
                      f"allowed: {', '.join(allowed)}")
+  if cfg.joint_batch and reward_cfg.model != "laplace":
+    raise ValueError(f"joint_batch=True is invalid with model={reward_cfg.model!r}; allowed: "
+                     "model='laplace' (the joint gain is the last layer's closed form)")
 
   def init_label_model():
     return lm.init_label_model(cfg.log_tie_min)
@@ -181,6 +196,13 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
     segments = candidates.segments
     if cfg.power_beta is not None:  # only then, so that the default's draws stay as they were
       key, k_power = jax.random.split(key)
+    if cfg.joint_batch:
+      noise = (None if cfg.power_beta is None
+               else jax.random.gumbel(k_power, candidates.pairs.shape[:1]))
+      index, valid, gain = laplace_joint_select(
+          params, segments.features, candidates.pairs, key, label_model.log_tie,
+          num_samples=cfg.num_samples, top_t=cfg.top_t, noise=noise, power_beta=cfg.power_beta)
+      return _query(candidates, index, valid, gain)
     scores = score_segments(params, label_model, segments.features, candidates.pairs, key)
     ranked = scores if cfg.power_beta is None else cand.power_scores(scores, k_power,
                                                                      cfg.power_beta)
@@ -189,11 +211,7 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
                                          cfg.num_candidates, cfg.segment_reuse_penalty)
     else:
       index, valid = cand.select_top(ranked, candidates.pairs, cfg.top_t)
-    chosen = candidates.pairs[index]
-    i, j = chosen[:, 0], chosen[:, 1]
-    return Query(index=index, pairs=chosen, score=scores[index], valid=valid,
-                 seg1=segments.features[i], seg2=segments.features[j],
-                 true_reward1=segments.true_reward[i], true_reward2=segments.true_reward[j])
+    return _query(candidates, index, valid, scores[index])
 
   return QuerySelector(init_label_model=init_label_model, fit_label_model=fit_label_model,
                        propose=propose, score=score, score_segments=score_segments,
