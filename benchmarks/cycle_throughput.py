@@ -171,7 +171,7 @@ def _make(pre, env, rl, variant: str):
   if variant == "rl_trainer":
     return make_trainer(env, rl, pre.ppo)
   if variant == "random_queries":
-    query = dataclasses.replace(query, scheme="random")
+    query = dataclasses.replace(query, scheme="random", joint_batch=False)
   elif variant == "fit_1_step":
     loop = dataclasses.replace(loop, reward_fit_steps=1)
   elif variant == "no_labelling":

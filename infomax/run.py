@@ -216,6 +216,8 @@ def _batch_rule(query) -> str:
     return "random pairs every round"
   rule = ("the top t by score" if query.power_beta is None
           else f"drawn with probability proportional to score^{query.power_beta:g} (power batches)")
+  if query.joint_batch:
+    rule += ", each pick's score given the earlier picks (joint batch)"
   first = (f"random pairs in the first {query.random_rounds} round(s), then "
            if query.random_rounds else "")
   return f"{first}{query.scheme}, {rule}"
