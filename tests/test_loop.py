@@ -174,6 +174,14 @@ def test_explore_branch_known_answers():
   assert not np.allclose(start.obs, first4.obs)
 
 
+def test_joint_batch_builds_with_random_warmup_rounds():
+  # The warm-up rounds' selector is the scheme's config with scheme="random"; joint_batch must be
+  # switched off there, or QueryConfig rejects it (building only, no compile).
+  cycle = _small_cycle(num_cycles=4, budget=8, scheme="infogain", model="laplace",
+                       joint_batch=True, random_rounds=1)
+  assert cycle.selector is not None
+
+
 def test_cycle_with_the_bayesian_last_layer():
   # RewardConfig.model="laplace" with its closed-form information gain: two rounds of 4 labels
   # in one program; the output weights' covariance is refitted after each fit, so it ends
