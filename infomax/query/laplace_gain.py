@@ -57,6 +57,31 @@ def rank_one_kls(s: jax.Array, h: jax.Array, c: jax.Array) -> jax.Array:
   return 0.5 * (jnp.maximum(logdet, 0.0)[..., None] + shift)
 
 
+def _pair_outcomes(q: laplace.LastLayer, phi: jax.Array, index: jax.Array, key: PRNGKey,
+                   log_tie: jax.Array, num_samples: int):
+  """What the one-label update of each pair needs besides its variance s.
+
+  Args:
+    q: the posterior ``LastLayer``.
+    phi: the m segments' summed features [m, H].
+    index: the pairs [N, 2] int32.
+    key: PRNG key of the S draws w_s for the label model.
+    log_tie: psi, scalar.
+    num_samples: S, static.
+
+  Returns:
+    ``(g [N, H], probs [N, 3], h [N], c [N, 3])``: the feature difference, the posterior
+    predictive p_psi(mu), and the curvature and outcome scores at the mean difference.
+  """
+  heads = laplace.sample_heads(q, key, num_samples)                   # [S, H]
+  i, j = index[:, 0], index[:, 1]
+  g = phi[i] - phi[j]                                                 # [N, H]
+  d_bar = g @ laplace.head_mean(q)
+  returns = phi @ heads.T                                             # [m, S]
+  probs = jnp.exp(predictive_log_probs((returns[i] - returns[j]).T, log_tie))  # [N, 3]
+  return g, probs, outcome_curvature(d_bar, log_tie), outcome_scores(d_bar, log_tie)
+
+
 def laplace_gain_terms_segments(q: laplace.LastLayer, segments: jax.Array, index: jax.Array,
                                 key: PRNGKey, log_tie: jax.Array, *,
                                 num_samples: int) -> InfoGainTerms:
@@ -74,15 +99,9 @@ def laplace_gain_terms_segments(q: laplace.LastLayer, segments: jax.Array, index
     ``InfoGainTerms`` with probs [N, 3] and kls [N, 3].
   """
   phi = laplace.segment_features(q.net, segments)                     # [m, H]
-  heads = laplace.sample_heads(q, key, num_samples)                   # [S, H]
-  i, j = index[:, 0], index[:, 1]
-  g = phi[i] - phi[j]                                                 # [N, H]
+  g, probs, h, c = _pair_outcomes(q, phi, index, key, log_tie, num_samples)
   s = jnp.sum(jnp.square(g @ q.scale), axis=-1)                       # g^T Sigma g, [N]
-  d_bar = g @ laplace.head_mean(q)
-  returns = phi @ heads.T                                             # [m, S]
-  probs = jnp.exp(predictive_log_probs((returns[i] - returns[j]).T, log_tie))  # [N, 3]
-  kls = rank_one_kls(s, outcome_curvature(d_bar, log_tie), outcome_scores(d_bar, log_tie))
-  return InfoGainTerms(probs=probs, kls=kls)
+  return InfoGainTerms(probs=probs, kls=rank_one_kls(s, h, c))
 
 
 def laplace_gain_segments(q: laplace.LastLayer, segments: jax.Array, index: jax.Array,
@@ -166,14 +185,8 @@ def laplace_joint_select(q: laplace.LastLayer, segments: jax.Array, index: jax.A
     pair was left [t] bool; each pick's information gain given the earlier picks, nats, [t].
   """
   phi = laplace.segment_features(q.net, segments)                     # [m, H]
-  heads = laplace.sample_heads(q, key, num_samples)                   # [S, H]
+  _, probs, h, c = _pair_outcomes(q, phi, index, key, log_tie, num_samples)
   i, j = index[:, 0], index[:, 1]
-  g = phi[i] - phi[j]
-  d_bar = g @ laplace.head_mean(q)
-  returns = phi @ heads.T                                             # [m, S]
-  probs = jnp.exp(predictive_log_probs((returns[i] - returns[j]).T, log_tie))  # [N, 3]
-  h = outcome_curvature(d_bar, log_tie)
-  c = outcome_scores(d_bar, log_tie)
   a = phi @ q.scale
   cov_seg = a @ a.T                                                   # Phi Sigma Phi^T, [m, m]
   allowed = distinct_pairs(index)
