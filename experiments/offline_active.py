@@ -16,6 +16,8 @@ rollout at every snapshot, 64 segments each, the same for every rule and seed):
 - acc_now: the fraction of that round's snapshot's segment pairs that r_hat orders as the true
   return does (the pairs the next policy update compares);
 - acc_all: the same, averaged over every snapshot; acc_final: on the last (best) policy's;
+- acc_top: as acc_all, over the pairs whose two segments both lie in the upper half of their
+  snapshot's true returns (the better behaviour a policy update must tell apart);
 - corr_now: Pearson correlation of r_hat's and the true segment returns at that snapshot.
 
 It also records what each round's asked pairs look like (``ASKED``): their true return gap, the
@@ -44,7 +46,7 @@ from common import (Built, RunSpec, log, paired_diff, plt, save_json,
                     t_interval, versions)
 from fig2_labels_vs_return import parse_query
 
-METRICS = ("acc_now", "acc_all", "acc_final", "corr_now")
+METRICS = ("acc_now", "acc_all", "acc_final", "acc_top", "corr_now")
 ASKED = ("gap", "quantile", "distinct")
 TEST_SEGMENTS = 64
 
@@ -148,11 +150,14 @@ def make_offline(built: Built, pool, test):
     pred = pred.reshape(test_r.shape)                                         # [R, 64]
     gap_true, gap_pred = test_r[:, i] - test_r[:, j], pred[:, i] - pred[:, j]
     decided = gap_true != 0
-    acc = jnp.sum((jnp.sign(gap_true) == jnp.sign(gap_pred)) & decided, -1) / jnp.maximum(
-        jnp.sum(decided, -1), 1)                                              # [R]
+    right = (jnp.sign(gap_true) == jnp.sign(gap_pred)) & decided
+    acc = jnp.sum(right, -1) / jnp.maximum(jnp.sum(decided, -1), 1)          # [R]
+    upper = test_r >= jnp.median(test_r, -1, keepdims=True)                 # [R, 64]
+    top = decided & upper[:, i] & upper[:, j]
+    acc_top = jnp.sum(right & top, -1) / jnp.maximum(jnp.sum(top, -1), 1)    # [R]
     pc, tc = pred - pred.mean(-1, keepdims=True), test_r - test_r.mean(-1, keepdims=True)
     corr = jnp.sum(pc * tc, -1) / jnp.sqrt(jnp.sum(pc**2, -1) * jnp.sum(tc**2, -1) + 1e-12)
-    return acc, corr
+    return acc, acc_top, corr
 
   def asked_pairs(returns, pairs, asked):
     """What the round's asked pairs look like against its m candidates' true returns."""
@@ -184,8 +189,9 @@ def make_offline(built: Built, pool, test):
       labels = add(labels, query.seg1, query.seg2, mu, asked & answered)
       reward, _ = model.fit(reward, labels, k_fit, loop.reward_fit_steps)
       label_model = selector.fit_label_model(reward.params, labels, k_tie)
-      acc, corr = scores(reward.params)
+      acc, acc_top, corr = scores(reward.params)
       out = {"acc_now": acc[r], "acc_all": acc.mean(), "acc_final": acc[-1],
+             "acc_top": acc_top.mean(),
              "corr_now": corr[r], "labels": labels.count,
              **asked_pairs(candidates.segments.true_reward.sum(-1), query.pairs, asked)}
       return (reward, labels, label_model), out
@@ -195,6 +201,11 @@ def make_offline(built: Built, pool, test):
     return out
 
   return jax.jit(jax.vmap(one))
+
+
+def _metrics(rules: dict) -> list[str]:
+  """The metrics every rule of a result has (results written before ``acc_top`` lack it)."""
+  return [m for m in METRICS if all(m in run for run in rules.values())]
 
 
 def summarise(result: dict, ref: str) -> str:
@@ -207,7 +218,7 @@ def summarise(result: dict, ref: str) -> str:
   sep = "|---" * (len(cols) + 1) + "|"
   lines = [f"Offline query rules on {result['env']}: the policy held fixed (one true-reward PPO "
            f"run, seed {result['pool_seed']}), seeds {result['seed']}..{result['seed'] + result['seeds'] - 1}."]
-  for metric in METRICS:
+  for metric in _metrics(rules):
     lines += ["", f"**{metric}** (mean [95% interval]; label counts as columns)", "", head, sep]
     for name, run in rules.items():
       m, lo, hi = t_interval(np.asarray(run[metric])[:, cols])
@@ -242,8 +253,9 @@ def plot(result: dict, path: str) -> bool:
   if pyplot is None:
     return False
   labels = np.asarray(result["labels"])
-  fig, axes = pyplot.subplots(1, len(METRICS), figsize=(4.2 * len(METRICS), 3.6))
-  for ax, metric in zip(axes, METRICS):
+  metrics = _metrics(result["rules"])
+  fig, axes = pyplot.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.6))
+  for ax, metric in zip(axes, metrics):
     for n, (name, run) in enumerate(result["rules"].items()):
       m, lo, hi = t_interval(np.asarray(run[metric]))
       ax.plot(labels, m, label=name, color=f"C{n}")

@@ -1,0 +1,52 @@
+"""experiments/offline_active.py: its rule parsing and the paired table, on results written by
+hand (the run itself is an experiment: experiments/README.md)."""
+
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
+
+import offline_active  # noqa: E402
+from common import welch_diff  # noqa: E402
+
+
+def _result(rules):
+  return {"env": "point_nav", "seeds": 5, "seed": 0, "pool_seed": 0, "labels": [10, 20, 30],
+          "rules": rules}
+
+
+def _run(base, shift, noise=0.0, seed=0):
+  rng = np.random.default_rng(seed)
+  return {m: (base + shift + noise * rng.standard_normal(base.shape)).tolist()
+          for m in offline_active.METRICS}
+
+
+def test_parse_rule_reads_overrides_and_names_a_bad_scheme():
+  assert offline_active.parse_rule("random") == ("random", {})
+  assert offline_active.parse_rule("infogain:joint_batch=true,power_beta=1") == (
+      "infogain", {"joint_batch": True, "power_beta": 1})
+  with pytest.raises(SystemExit, match="'nope'"):
+    offline_active.parse_rule("nope:top_t=3")
+
+
+def test_table_pairs_each_rule_against_the_reference_by_seed():
+  base = np.random.default_rng(1).uniform(0.6, 0.9, (5, 3))
+  # "better" is random + 0.05 with noise far smaller than the seeds' spread: paired, every
+  # round is significant; "same" is random itself: +0.000 and significant nowhere.
+  table = offline_active.summarise(_result({
+      "random": _run(base, 0.0), "better": _run(base, 0.05, noise=0.002),
+      "same": _run(base, 0.0)}), ref="random")
+  rows = [line for line in table.splitlines() if line.startswith("| better - random")]
+  assert len(rows) == len(offline_active.METRICS)
+  assert all(row.count("*") == 3 for row in rows)
+  assert table.count("significantly ahead at 3, behind at 0") == len(offline_active.METRICS)
+  same = [line for line in table.splitlines() if line.startswith("| same - random")]
+  assert all(row.count("+0.000") == 3 and "*" not in row for row in same)
+  assert table.count("significantly ahead at 0, behind at 0") == len(offline_active.METRICS)
+  # Unpaired (Welch), "better"'s shift of 0.05 would sit inside the seeds' spread of 0.6-0.9 and
+  # be significant nowhere; the table must pair.
+  _, welch_lo, _ = welch_diff(np.asarray(_run(base, 0.05, 0.002)["acc_now"]), base)
+  assert np.all(welch_lo < 0)
