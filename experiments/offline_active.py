@@ -38,6 +38,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import sys
 import time
 
 import numpy as np
@@ -311,7 +312,8 @@ def main(argv=None) -> int:
     log(f"  pool recorded in {time.time() - t0:.0f} s")
     result = {"env": a.env, "seeds": a.seeds, "seed": a.seed, "pool_seed": a.pool_seed,
               "labels": np.cumsum(ppo.per_round).tolist(), "rules": {},
-              "command": "python experiments/offline_active.py " + " ".join(argv or os.sys.argv[1:]),
+              "command": "python experiments/offline_active.py "
+                         + " ".join(sys.argv[1:] if argv is None else argv),
               "versions": versions()}
     keys = jax.numpy.stack([jax.random.PRNGKey(a.seed + s) for s in range(a.seeds)])
     for text, (scheme, q) in zip(a.schemes, rules):
