@@ -104,7 +104,8 @@ def record_pool(built: Built, seed: int):
     state, metrics = run(state, keys)
     if r % max(1, rounds // 6) == 0 or r == rounds - 1:
       ret = np.asarray(metrics["episode_return"])
-      ret = f"{ret[np.isfinite(ret)].mean():.1f}" if np.isfinite(ret).any() else "n/a (no episode ended)"
+      ended = np.isfinite(ret)
+      ret = f"{ret[ended].mean():.1f}" if ended.any() else "n/a (no episode ended)"
       log(f"  pool: round {r + 1}/{rounds} (cycle {(r + 1) * every}), PPO training return {ret}")
   stack = lambda xs: jax.tree.map(lambda *a: jax.numpy.stack(a), *xs)
   return stack(pool), stack(test)
@@ -218,7 +219,8 @@ def summarise(result: dict, ref: str) -> str:
   head = "| rule | " + " | ".join(str(labels[c]) for c in cols) + " |"
   sep = "|---" * (len(cols) + 1) + "|"
   lines = [f"Offline query rules on {result['env']}: the policy held fixed (one true-reward PPO "
-           f"run, seed {result['pool_seed']}), seeds {result['seed']}..{result['seed'] + result['seeds'] - 1}."]
+           f"run, seed {result['pool_seed']}), seeds "
+           f"{result['seed']}..{result['seed'] + result['seeds'] - 1}."]
   for metric in _metrics(rules):
     lines += ["", f"**{metric}** (mean [95% interval]; label counts as columns)", "", head, sep]
     for name, run in rules.items():
@@ -229,7 +231,8 @@ def summarise(result: dict, ref: str) -> str:
       for name, run in rules.items():
         if name == ref:
           continue
-        d, lo, hi = paired_diff(np.asarray(run[metric])[:, cols], np.asarray(rules[ref][metric])[:, cols])
+        d, lo, hi = paired_diff(np.asarray(run[metric])[:, cols],
+                                np.asarray(rules[ref][metric])[:, cols])
         cells = [f"{a:+.3f}{'*' if b > 0 or c < 0 else ''}" for a, b, c in zip(d, lo, hi)]
         full, flo, fhi = paired_diff(np.asarray(run[metric]), np.asarray(rules[ref][metric]))
         ahead = int(np.sum(flo > 0))
@@ -275,7 +278,8 @@ def plot(result: dict, path: str) -> bool:
 
 def main(argv=None) -> int:
   ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-  ap.add_argument("--env", default="point_nav", choices=("point_nav", "reacher", "pendulum", "hopper"))
+  ap.add_argument("--env", default="point_nav",
+                  choices=("point_nav", "reacher", "pendulum", "hopper"))
   ap.add_argument("--schemes", nargs="+", default=["infogain", "random"],
                   help='query rules, each "scheme[:k=v,...]" (QueryConfig overrides)')
   ap.add_argument("--ref", default="random", help="the rule the others are paired against")
