@@ -40,12 +40,16 @@ import dataclasses
 import os
 import sys
 import time
+from typing import NamedTuple
 
 import numpy as np
 
 from common import (Built, RunSpec, log, paired_diff, plt, save_json,
                     t_interval, versions)
 from fig2_labels_vs_return import parse_query
+from infomax.query.label_model import LabelModel
+from infomax.reward.buffer import LabelBuffer
+from infomax.reward.train import RewardState
 
 METRICS = ("acc_now", "acc_all", "acc_final", "acc_top", "corr_now")
 ASKED = ("gap", "quantile", "distinct")
@@ -111,6 +115,14 @@ def record_pool(built: Built, seed: int):
   return stack(pool), stack(test)
 
 
+class _Labelling(NamedTuple):
+  """The scan's carry: what the loop's labelling rounds change (``CycleState``'s fields)."""
+
+  reward: RewardState
+  labels: LabelBuffer
+  label_model: LabelModel
+
+
 def make_offline(built: Built, pool, test):
   """``run(keys[S, 2]) -> metrics {name: [S, R]}``: the labelling rounds of ``built``'s loop on
   the recorded rollouts, jitted and vmapped over seeds."""
@@ -129,8 +141,7 @@ def make_offline(built: Built, pool, test):
   feature_size = env.observation_size + env.action_size
   model = make_reward_model(rcfg, feature_size)
   selector = make_query_selector(qcfg, rcfg)
-  warmup = make_query_selector(dataclasses.replace(qcfg, scheme="random", power_beta=None,
-                                                   joint_batch=False, random_rounds=0), rcfg)
+  warmup = make_query_selector(qcfg.warmup(), rcfg)          # the loop's random rounds
   # As the loop's: the statistics of the first rollout, then frozen (loop.take_feature_norm).
   norm = init_feature_norm(env.observation_size)
   if rcfg.normalize_inputs:
@@ -173,13 +184,13 @@ def make_offline(built: Built, pool, test):
 
   def one(key):
     k_init, k_rounds = jax.random.split(key)
-    reward = model.init(k_init)
-    labels = init_buffer(max(loop.label_budget, top_t), qcfg.segment_length, feature_size)
-    label_model = selector.init_label_model()
+    start = _Labelling(
+        reward=model.init(k_init), label_model=selector.init_label_model(),
+        labels=init_buffer(max(loop.label_budget, top_t), qcfg.segment_length, feature_size))
 
-    def body(carry, xs):
-      reward, labels, label_model = carry
+    def body(state, xs):
       data, n, r = xs
+      reward, label_model = state.reward, state.label_model
       k_prop, k_sel, k_teach, k_fit, k_tie = jax.random.split(jax.random.fold_in(k_rounds, r), 5)
       candidates = selector.propose(reward_view(data, norm, rcfg), k_prop)
       query = jax.lax.cond(r < qcfg.random_rounds, warmup.select, selector.select,
@@ -188,7 +199,7 @@ def make_offline(built: Built, pool, test):
       answers = label(built.teacher, jnp.stack([query.true_reward1, query.true_reward2], 1),
                       k_teach)
       mu, answered = answer_to_label(answers.answer)
-      labels = add(labels, query.seg1, query.seg2, mu, asked & answered)
+      labels = add(state.labels, query.seg1, query.seg2, mu, asked & answered)
       reward, _ = model.fit(reward, labels, k_fit, loop.reward_fit_steps)
       label_model = selector.fit_label_model(reward.params, labels, k_tie)
       acc, acc_top, corr = scores(reward.params)
@@ -196,10 +207,9 @@ def make_offline(built: Built, pool, test):
              "acc_top": acc_top.mean(),
              "corr_now": corr[r], "labels": labels.count,
              **asked_pairs(candidates.segments.true_reward.sum(-1), query.pairs, asked)}
-      return (reward, labels, label_model), out
+      return _Labelling(reward=reward, labels=labels, label_model=label_model), out
 
-    _, out = jax.lax.scan(body, (reward, labels, label_model),
-                          (pool, schedule, jnp.arange(rounds)))
+    _, out = jax.lax.scan(body, start, (pool, schedule, jnp.arange(rounds)))
     return out
 
   return jax.jit(jax.vmap(one))

@@ -433,6 +433,12 @@ class QueryConfig:
     _check(not self.joint_batch or self.segment_reuse_penalty == 1, "segment_reuse_penalty",
            self.segment_reuse_penalty, "1 with joint_batch=True (the joint gain spreads the batch)")
 
+  def warmup(self) -> "QueryConfig":
+    """The rule of the first ``random_rounds`` rounds: uniformly random pairs, top t (no power
+    draws, no joint batch), the candidates as this config's."""
+    return dataclasses.replace(self, scheme="random", power_beta=None, joint_batch=False,
+                               random_rounds=0)
+
   @property
   def pairs_per_round(self) -> int:
     """N, the candidate pairs scored per round."""

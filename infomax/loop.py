@@ -26,7 +26,6 @@ halves compute what ``step`` does; the cycles between rounds run as chunks of ``
 
 from __future__ import annotations
 
-import dataclasses
 import warnings
 from typing import Callable, NamedTuple
 
@@ -314,9 +313,7 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
 
   selector = make_query_selector(query_cfg, reward_cfg)
   # The first ``random_rounds`` rounds ask uniformly random pairs (QueryConfig.random_rounds).
-  warmup = (make_query_selector(dataclasses.replace(query_cfg, scheme="random", power_beta=None,
-                                                    joint_batch=False, random_rounds=0),
-                                reward_cfg)
+  warmup = (make_query_selector(query_cfg.warmup(), reward_cfg)
             if query_cfg.random_rounds else None)
   schedule = jnp.asarray(per_round, jnp.int32)
   top_t = query_cfg.top_t
