@@ -20,6 +20,10 @@ rollout at every snapshot, 64 segments each, the same for every rule and seed):
   snapshot's true returns (the better behaviour a policy update must tell apart);
 - corr_now: Pearson correlation of r_hat's and the true segment returns at that snapshot.
 
+Only pairs whose true returns differ are scored. Where a snapshot has none (pendulum's balancing
+policy returns the same on every segment) it is left out of acc_all and acc_top, acc_final is
+taken at the last snapshot that has some, and acc_now / corr_now are NaN (n/a in the table).
+
 It also records what each round's asked pairs look like (``ASKED``): their true return gap, the
 return rank of their segments among the candidates, and how many distinct segments they use.
 
@@ -115,6 +119,56 @@ def record_pool(built: Built, seed: int):
   return stack(pool), stack(test)
 
 
+def score_segments(pred, true):
+  """How well predicted segment returns order the true ones, at each snapshot.
+
+  A pair of segments counts where their true returns differ: on pendulum a balancing policy's
+  segments all return the same, and a snapshot without such pairs (or, for the correlation,
+  with equal true returns throughout) has no score rather than a score of 0.
+
+  Args:
+    pred: predicted returns [R, M] of M held-out segments at each of R snapshots.
+    true: their true returns [R, M].
+
+  Returns:
+    dict: ``acc`` [R], the fraction of a snapshot's pairs with unequal true returns that
+    ``pred`` orders the same way (NaN where there are none); ``acc_all``, its mean over the
+    snapshots that have some; ``acc_final``, ``acc`` at the last of those; ``acc_top``, as
+    ``acc_all`` over the pairs whose segments both lie in the upper half of their snapshot's
+    true returns; ``corr`` [R], Pearson's r (NaN where the true returns are all equal);
+    ``decided`` [R], the fraction of pairs whose true returns differ.
+  """
+  import jax.numpy as jnp
+
+  pred, true = jnp.asarray(pred), jnp.asarray(true)
+  i, j = np.triu_indices(true.shape[-1], 1)
+  gap_true, gap_pred = true[:, i] - true[:, j], pred[:, i] - pred[:, j]
+  decided = gap_true != 0
+  right = (jnp.sign(gap_true) == jnp.sign(gap_pred)) & decided
+
+  def fraction(mask):
+    count = jnp.sum(mask, -1)
+    share = jnp.sum(right & mask, -1) / jnp.maximum(count, 1)
+    return jnp.where(count > 0, share, jnp.nan), count > 0
+
+  def mean_over(value, has):
+    return jnp.where(has.any(), jnp.sum(jnp.where(has, value, 0.0)) / jnp.maximum(has.sum(), 1),
+                     jnp.nan)
+
+  acc, has = fraction(decided)
+  upper = true >= jnp.median(true, -1, keepdims=True)
+  acc_top, has_top = fraction(decided & upper[:, i] & upper[:, j])
+  last = true.shape[0] - 1 - jnp.argmax(has[::-1])
+  pc, tc = pred - pred.mean(-1, keepdims=True), true - true.mean(-1, keepdims=True)
+  spread = jnp.sum(tc**2, -1)
+  corr = jnp.where(spread > 0,
+                   jnp.sum(pc * tc, -1) / jnp.sqrt(jnp.sum(pc**2, -1) * spread + 1e-12), jnp.nan)
+  return {"acc": acc, "acc_all": mean_over(acc, has),
+          "acc_final": jnp.where(has.any(), acc[last], jnp.nan),
+          "acc_top": mean_over(acc_top, has_top), "corr": corr,
+          "decided": decided.mean(-1)}
+
+
 class _Labelling(NamedTuple):
   """The scan's carry: what the loop's labelling rounds change (``CycleState``'s fields)."""
 
@@ -156,21 +210,9 @@ def make_offline(built: Built, pool, test):
     return seg.features, seg.true_reward.sum(-1)
 
   test_x, test_r = jax.vmap(cut_test)(test, jax.random.split(jax.random.PRNGKey(12345), rounds))
-  i, j = np.triu_indices(TEST_SEGMENTS, 1)
-
   def scores(params):
     pred = model.mean(params, test_x.reshape((-1,) + test_x.shape[2:])).sum(-1)
-    pred = pred.reshape(test_r.shape)                                         # [R, 64]
-    gap_true, gap_pred = test_r[:, i] - test_r[:, j], pred[:, i] - pred[:, j]
-    decided = gap_true != 0
-    right = (jnp.sign(gap_true) == jnp.sign(gap_pred)) & decided
-    acc = jnp.sum(right, -1) / jnp.maximum(jnp.sum(decided, -1), 1)          # [R]
-    upper = test_r >= jnp.median(test_r, -1, keepdims=True)                 # [R, 64]
-    top = decided & upper[:, i] & upper[:, j]
-    acc_top = jnp.sum(right & top, -1) / jnp.maximum(jnp.sum(top, -1), 1)    # [R]
-    pc, tc = pred - pred.mean(-1, keepdims=True), test_r - test_r.mean(-1, keepdims=True)
-    corr = jnp.sum(pc * tc, -1) / jnp.sqrt(jnp.sum(pc**2, -1) * jnp.sum(tc**2, -1) + 1e-12)
-    return acc, acc_top, corr
+    return score_segments(pred.reshape(test_r.shape), test_r)
 
   def asked_pairs(returns, pairs, asked):
     """What the round's asked pairs look like against its m candidates' true returns."""
@@ -202,10 +244,11 @@ def make_offline(built: Built, pool, test):
       labels = add(state.labels, query.seg1, query.seg2, mu, asked & answered)
       reward, _ = model.fit(reward, labels, k_fit, loop.reward_fit_steps)
       label_model = selector.fit_label_model(reward.params, labels, k_tie)
-      acc, acc_top, corr = scores(reward.params)
-      out = {"acc_now": acc[r], "acc_all": acc.mean(), "acc_final": acc[-1],
-             "acc_top": acc_top.mean(),
-             "corr_now": corr[r], "labels": labels.count,
+      score = scores(reward.params)
+      out = {"acc_now": score["acc"][r], "acc_all": score["acc_all"],
+             "acc_final": score["acc_final"], "acc_top": score["acc_top"],
+             "corr_now": score["corr"][r], "decided_now": score["decided"][r],
+             "labels": labels.count,
              **asked_pairs(candidates.segments.true_reward.sum(-1), query.pairs, asked)}
       return _Labelling(reward=reward, labels=labels, label_model=label_model), out
 
@@ -231,6 +274,10 @@ def summarise(result: dict, ref: str) -> str:
   lines = [f"Offline query rules on {result['env']}: the policy held fixed (one true-reward PPO "
            f"run, seed {result['pool_seed']}), seeds "
            f"{result['seed']}..{result['seed'] + result['seeds'] - 1}."]
+  if "test_decided" in result:
+    decided = np.asarray(result["test_decided"])
+    lines += ["", "Held-out pairs whose true returns differ (the pairs scored; none: n/a): "
+              + ", ".join(f"{labels[c]}: {decided[c]:.2f}" for c in cols)]
   for metric in _metrics(rules):
     lines += ["", f"**{metric}** (mean [95% interval]; label counts as columns)", "", head, sep]
     for name, run in rules.items():
@@ -249,7 +296,7 @@ def summarise(result: dict, ref: str) -> str:
         behind = int(np.sum(fhi < 0))
         lines.append(f"| {name} - {ref} | " + " | ".join(cells) + " |")
         lines.append(f"| (all {len(labels)} rounds) | significantly ahead at {ahead}, behind at "
-                     f"{behind}; mean difference {full.mean():+.4f} |" + " |" * (len(cols) - 1))
+                     f"{behind}; mean difference {np.nanmean(full):+.4f} |" + " |" * (len(cols) - 1))
   lines += ["", "**The asked pairs** (mean over seeds): gap = mean |R1 - R2| over the std of the "
             "round's candidate returns; quantile = the mean return rank of their segments among "
             "the candidates (0 worst, 1 best); distinct = distinct segments / 2n", "", head, sep]
@@ -338,6 +385,7 @@ def main(argv=None) -> int:
       result["rules"][text] = {
           **{m: np.asarray(out[m]).tolist() for m in METRICS + ASKED},
           "config": built.record(), "seconds": time.time() - t0}
+      result["test_decided"] = np.asarray(out["decided_now"])[0].tolist()
       finals = {m: float(np.mean(np.asarray(out[m])[:, -1])) for m in METRICS}
       log(f"  {text}: {time.time() - t0:.0f} s, labels {used.min()}-{used.max()}, final "
           + ", ".join(f"{m} {v:.3f}" for m, v in finals.items()))

@@ -50,3 +50,22 @@ def test_table_pairs_each_rule_against_the_reference_by_seed():
   # be significant nowhere; the table must pair.
   _, welch_lo, _ = welch_diff(np.asarray(_run(base, 0.05, 0.002)["acc_now"]), base)
   assert np.all(welch_lo < 0)
+
+
+def test_scores_leave_out_snapshots_whose_segments_all_tie():
+  # Snapshot 0: true returns 0, 1, 2, 3; pred orders 5 of the 6 pairs right (it swaps 2 and 3).
+  # Snapshot 1: every true return is 25 (a balancing pendulum): nothing to score.
+  true = np.array([[0.0, 1.0, 2.0, 3.0], [25.0, 25.0, 25.0, 25.0]])
+  pred = np.array([[0.0, 1.0, 3.0, 2.0], [4.0, 1.0, 2.0, 3.0]])
+  s = {k: np.asarray(v) for k, v in offline_active.score_segments(pred, true).items()}
+  np.testing.assert_allclose(s["acc"][0], 5 / 6)
+  assert np.isnan(s["acc"][1]) and np.isnan(s["corr"][1])
+  np.testing.assert_allclose(s["decided"], [1.0, 0.0])
+  # The tied snapshot counts for nothing (scoring it as 0 would give 5/12).
+  np.testing.assert_allclose(s["acc_all"], 5 / 6)
+  np.testing.assert_allclose(s["acc_final"], 5 / 6)
+  # Upper half of snapshot 0: returns 2 and 3, which pred swaps.
+  np.testing.assert_allclose(s["acc_top"], 0.0)
+  np.testing.assert_allclose(s["corr"][0], np.corrcoef(pred[0], true[0])[0, 1], rtol=1e-6)
+  all_tied = offline_active.score_segments(pred[1:], true[1:])
+  assert np.isnan(all_tied["acc_all"]) and np.isnan(all_tied["acc_final"])
