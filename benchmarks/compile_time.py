@@ -29,6 +29,7 @@ import time
 import jax
 
 # The cycle exactly as cycle_throughput.py builds it (benchmarks/ is on sys.path as a script).
+from _record import command_line  # noqa: E402
 from cycle_throughput import _configs, _make  # noqa: E402
 
 from infomax.presets import preset  # noqa: E402
@@ -67,7 +68,7 @@ def main(argv=None) -> int:
     ap.error(f"--num-envs {args.num_envs} must be a multiple of 32 (the presets' minibatches)")
   device = jax.devices()[0]
   header = {"device": f"{device.platform}: {device.device_kind}", "jax": jax.__version__,
-            "python": platform.python_version(), "command": "python " + " ".join(sys.argv),
+            "python": platform.python_version(), "command": command_line(),
             "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")}
   print(json.dumps(header), flush=True)
   rows = []

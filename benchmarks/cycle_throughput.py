@@ -58,6 +58,7 @@ import jax
 import jax.numpy as jnp
 
 # Importing ppo_vs_brax patches jax.device_put_replicated for Brax's training agents.
+from _record import command_line  # noqa: E402  (benchmarks/ is on sys.path as a script)
 from ppo_vs_brax import run_brax  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 import brax  # noqa: E402
@@ -323,7 +324,7 @@ def main(argv=None):
   header = {"device": f"{device.platform}: {device.device_kind} (x{jax.device_count()})",
             "versions": _versions(), "python": platform.python_version(),
             "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-            "command": "python " + " ".join(sys.argv), "num_envs": args.num_envs,
+            "command": command_line(), "num_envs": args.num_envs,
             "scale": args.scale, "repeats": repeats, "backend": args.backend}
   _log(json.dumps(header))
   t_start = time.perf_counter()

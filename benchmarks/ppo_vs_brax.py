@@ -37,6 +37,7 @@ import brax  # noqa: E402
 from brax import envs as brax_envs  # noqa: E402
 from brax.training.agents.ppo import train as brax_ppo  # noqa: E402
 
+from _record import command_line  # noqa: E402  (benchmarks/ is on sys.path as a script)
 from infomax.config import PPOConfig, RLConfig  # noqa: E402
 from infomax.envs import make_env  # noqa: E402
 from infomax.rl import evaluate, make_trainer  # noqa: E402
@@ -143,7 +144,7 @@ def main(argv=None):
   header = dict(device=f"{device.platform}:{device.device_kind}", jax=jax.__version__,
                 brax=brax.__version__,
                 python=platform.python_version(), date=time.strftime("%Y-%m-%d"),
-                command=" ".join([sys.executable.split("/")[-1]] + sys.argv))
+                command=command_line())
   print(json.dumps(header), flush=True)
   rows = []
   for name in args.envs:

@@ -45,6 +45,7 @@ import time
 import jax
 import jax.numpy as jnp
 
+from _record import command_line  # benchmarks/ is on sys.path when run as a script
 from infomax.query import (bald, bald_segments, info_gain, info_gain_reference,
                            info_gain_segments, num_all_pairs, pair_indices)
 from infomax.query._batching import map_pairs
@@ -147,7 +148,7 @@ def main():
       "device": f"{device.platform}: {device.device_kind} (x{jax.device_count()})",
       "jax": jax.__version__, "python": platform.python_version(),
       "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-      "command": "python " + " ".join(sys.argv),
+      "command": command_line(),
       "T": args.segment_length, "D": args.feature_size, "hidden": args.hidden,
       "chunk_size": args.chunk_size, "estimator": args.estimator, "ref_pairs": args.ref_pairs,
       "pairs_max": args.pairs_max, "segments": dict(zip(args.sizes, segments_per_size)),

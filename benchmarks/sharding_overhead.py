@@ -40,6 +40,7 @@ import numpy as np
 from infomax import sharding
 from infomax.config import LoopConfig
 from infomax.envs import make_env
+from _record import command_line  # benchmarks/ is on sys.path when run as a script
 from infomax.loop import labels_per_round, make_cycle
 from infomax.presets import preset
 from infomax.rl import make_optimizer, make_trainer
@@ -96,7 +97,7 @@ def main():
       "device": f"{device.platform}: {device.device_kind} (x{jax.device_count()})",
       "jax": jax.__version__, "python": platform.python_version(),
       "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-      "command": "python " + " ".join(sys.argv),
+      "command": command_line(),
       "env": "point_nav", "chunk": args.chunk, "label_every": args.label_every,
       "candidates": args.candidates,
       "chunk_size": args.chunk_size or preset("point_nav").query.chunk_size,

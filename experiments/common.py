@@ -38,6 +38,13 @@ def log(*parts: Any) -> None:
   print(time.strftime("%H:%M:%S"), *parts, flush=True)
 
 
+def command_line(argv: list[str] | None = None) -> str:
+  """The arguments (default ``sys.argv``) as one line, each absolute path cut to its last part:
+  a result records the command, not the folders of the machine it ran on."""
+  argv = sys.argv if argv is None else argv
+  return " ".join(os.path.basename(a) if os.path.isabs(a) else a for a in argv)
+
+
 def save_json(path: str, obj: Any) -> None:
   """Writes ``obj`` atomically (a killed run never leaves half a file)."""
   tmp = path + ".tmp"

@@ -169,7 +169,7 @@ def main(argv=None) -> int:
     common.save_json(os.path.join(args.out, "rankings.json"),
                      {"env": args.env, "seed": args.seed, "snapshots": records,
                       "config": built.record(), "versions": common.versions(),
-                      "command": " ".join(sys.argv)})
+                      "command": common.command_line()})
     common.log(f"wrote {args.out}/rankings.json")
   return 0
 

@@ -420,7 +420,7 @@ def main(argv=None) -> int:
     print(table_markdown(results))
     return 0
   results["versions"] = common.versions()
-  results.setdefault("commands", []).append(" ".join(sys.argv))
+  results.setdefault("commands", []).append(common.command_line())
   if args.jobs > 1:
     run_jobs(args, results, path)
     write_outputs(results, args.out)

@@ -58,7 +58,7 @@ def main(argv=None) -> int:
                         "peak": [], "action_variance_share": [],
                         "mean": [], "std": [], "grid": coords.tolist(), "goal": goal.tolist(),
                         "config": built.record(), "versions": common.versions(),
-                        "command": " ".join(sys.argv)}
+                        "command": common.command_line()}
   for target in sorted(snaps):
     asked, cycles, state = snaps[target]
     mean, std = common.landscape(built.program.reward_model, state.reward.params, x, key,

@@ -100,7 +100,7 @@ def main(argv=None) -> int:
                        "true_returns": true_ret[idx[i]].tolist()} for i in rows],
             "all_info_gain": ig.round(8).tolist(), "all_bald": mi.round(8).tolist(),
             "config": built.record(), "versions": common.versions(),
-            "command": " ".join(sys.argv)}
+            "command": common.command_line()}
   common.save_json(os.path.join(args.out, "fig4.json"), record)
   plt = common.plt()
   if plt is None:

@@ -48,7 +48,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from common import (Built, RunSpec, log, paired_diff, plt, save_json,
+from common import (Built, RunSpec, command_line, log, paired_diff, plt, save_json,
                     t_interval, versions)
 from fig2_labels_vs_return import parse_query
 from infomax.query.label_model import LabelModel
@@ -374,7 +374,7 @@ def main(argv=None) -> int:
     result = {"env": a.env, "seeds": a.seeds, "seed": a.seed, "pool_seed": a.pool_seed,
               "labels": np.cumsum(ppo.per_round).tolist(), "rules": {},
               "command": "python experiments/offline_active.py "
-                         + " ".join(sys.argv[1:] if argv is None else argv),
+                         + command_line(sys.argv[1:] if argv is None else argv),
               "versions": versions()}
     keys = jax.numpy.stack([jax.random.PRNGKey(a.seed + s) for s in range(a.seeds)])
     for text, (scheme, q) in zip(a.schemes, rules):

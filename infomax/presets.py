@@ -152,8 +152,9 @@ _PRESETS = {
         # 2048 x 50 x 4 = 409,600 env steps a cycle. True-reward PPO reached -42 at 21.3M on one
         # H100, but the preference run with the settings above was still rising at 60 cycles
         # (24.6M env steps; training return -119.2, eval -108.0), as the CPU runs were at cycle
-        # 60. So 100 cycles (41M env steps), as on the CPU; not yet measured on the GPU
-        # (benchmarks/README.md, end to end).
+        # 60. So 100 cycles (41M env steps), as on the CPU. On one H100 (2026-12-21) that ran in
+        # 215 s to a training return of -91.9 (eval -78.6), still rising, 87% of the way to
+        # true-reward PPO's -27.7 (benchmarks/README.md, end to end).
         accelerator_num_envs=2048, accelerator_cycles=100,
     ),
     "hopper": Preset(

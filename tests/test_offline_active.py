@@ -10,7 +10,7 @@ import pytest
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
 
 import offline_active  # noqa: E402
-from common import welch_diff  # noqa: E402
+from common import command_line, welch_diff  # noqa: E402
 
 
 def _result(rules):
@@ -69,3 +69,9 @@ def test_scores_leave_out_snapshots_whose_segments_all_tie():
   np.testing.assert_allclose(s["corr"][0], np.corrcoef(pred[0], true[0])[0, 1], rtol=1e-6)
   all_tied = offline_active.score_segments(pred[1:], true[1:])
   assert np.isnan(all_tied["acc_all"]) and np.isnan(all_tied["acc_final"])
+
+
+def test_recorded_commands_keep_no_machine_paths():
+  line = command_line(["/home/me/infomax/experiments/offline_active.py", "--out", "/scratch/x/o",
+                       "--schemes", "infogain:power_beta=1", "runs/rel"])
+  assert line == "offline_active.py --out o --schemes infogain:power_beta=1 runs/rel"
