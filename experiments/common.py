@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from infomax.config import QueryConfig, override
+from infomax.config import override
 from infomax.envs import make_env, point_nav
 from infomax.labelers import teacher_preset
 from infomax.loop import labels_per_round, make_cycle
