@@ -152,10 +152,12 @@ _PRESETS = {
         # 2048 x 50 x 4 = 409,600 env steps a cycle. True-reward PPO reached -42 at 21.3M on one
         # H100, but the preference run with the settings above was still rising at 60 cycles
         # (24.6M env steps; training return -119.2, eval -108.0), as the CPU runs were at cycle
-        # 60. So 100 cycles (41M env steps), as on the CPU. On one H100 (2026-12-21) that ran in
-        # 215 s to a training return of -91.9 (eval -78.6), still rising, 87% of the way to
-        # true-reward PPO's -27.7 (benchmarks/README.md, end to end).
-        accelerator_num_envs=2048, accelerator_cycles=100,
+        # 60. At 100 cycles (41M env steps) on one H100 (2026-12-21) it ran in 215 s to a
+        # training return of -91.9 (eval -78.6), still rising, 87% of the way to true-reward
+        # PPO's -27.7. At 150 cycles (61M env steps) on one H200 (2026-12-21) it passed 90% of
+        # the way to true-reward PPO's (150 cycles, -27.3) at cycle 110, 218 s and 341 labels
+        # in, and ended at -69.2 (eval -64.1) (benchmarks/README.md, end to end).
+        accelerator_num_envs=2048, accelerator_cycles=150,
     ),
     "hopper": Preset(
         # A fall (Brax's unhealthy posture) pays 0 instead of the healthy 1 and restarts the
