@@ -95,6 +95,11 @@ class PPOConfig:
   """Weight of the value loss."""
   max_grad_norm: float | None = None
   """Clip gradients to this global norm (None: no clipping)."""
+  target_kl: float | None = None
+  """Stop the policy's steps for the rest of a batch once a minibatch's KL(old || new) estimate,
+  mean(rho - 1 - log rho) over it before its step, exceeds this; the value function keeps
+  training on every minibatch (as Stable-Baselines3's ``target_kl``, but only for the policy).
+  None: never stop, as Brax's PPO."""
   network: NetworkConfig = NetworkConfig()
 
   def __post_init__(self):
@@ -105,6 +110,8 @@ class PPOConfig:
     _check(self.entropy_cost >= 0, "entropy_cost", self.entropy_cost, "a number >= 0")
     _check(self.max_grad_norm is None or self.max_grad_norm > 0, "max_grad_norm",
            self.max_grad_norm, "None or a number > 0")
+    _check(self.target_kl is None or self.target_kl > 0, "target_kl", self.target_kl,
+           "None or a number > 0")
 
 
 @dataclasses.dataclass(frozen=True)

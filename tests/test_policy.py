@@ -1,5 +1,7 @@
 """PPO and TRPO: known answers, equality with Brax's PPO loss, laws, and learning on point_nav."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -137,6 +139,35 @@ def test_policy_uses_the_reward_argument_not_the_true_reward():
   assert all(jax.tree.leaves(same))
   diff = jax.tree.map(lambda x, y: bool(jnp.array_equal(x, y)), a.params, c.params)
   assert not all(jax.tree.leaves(diff))
+
+
+def test_target_kl_stops_only_the_policy():
+  # 2 minibatches x 3 epochs = 6 steps. The first step's KL is already well above 0 (the update
+  # refreshes the observation statistics first, and this is the first update), so a tiny target
+  # stops every policy step while the value network takes all 6, as without a target (its
+  # gradient does not depend on the policy's parameters). A target no step reaches gives the same result as none (to float
+  # rounding: the two programs fuse differently).
+  cfg = PPOConfig(network=SMALL_NET, num_minibatches=2, num_updates_per_batch=3)
+  state, data = _point_nav_batch(make_ppo(2, 2, 16, cfg))
+  key = jax.random.PRNGKey(4)
+  run = lambda c: jax.jit(make_ppo(2, 2, 16, c).update)(state, data, data.true_reward, key)
+  equal = lambda a, b: all(bool(jnp.array_equal(x, y))
+                           for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+
+  def close(a, b):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+      np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
+
+  free, _ = run(cfg)
+  loose, m_loose = run(dataclasses.replace(cfg, target_kl=1e6))
+  close(loose.params, free.params)
+  assert float(m_loose["policy_steps"]) == 1.0
+  tight, m_tight = run(dataclasses.replace(cfg, target_kl=1e-12))
+  assert float(m_tight["policy_steps"]) == 0.0
+  assert equal(tight.params.policy, state.params.policy)
+  close(tight.params.value, free.params.value)
+  with pytest.raises(ValueError, match="target_kl"):
+    PPOConfig(target_kl=0.0)
 
 
 def _point_nav_trainer(algo, num_iterations):

@@ -67,6 +67,9 @@ def ppo_loss(params: nets.PolicyParams, normalizer, data: Transition, reward: ja
   loss = policy_loss + v_loss - cfg.entropy_cost * entropy
   metrics = {"policy_loss": policy_loss, "value_loss": v_loss, "entropy": entropy,
              "approx_kl": jnp.mean(-log_ratio)}
+  if cfg.target_kl is not None:
+    # KL(old || new) >= 0, unbiased on samples of the old policy (Schulman's k3 estimator).
+    metrics["kl"] = jnp.mean(jnp.expm1(log_ratio) - log_ratio)
   return loss, metrics
 
 
@@ -96,6 +99,9 @@ def make_ppo(observation_size: int, action_size: int, num_envs: int,
   Each ``update`` refreshes the observation statistics on the batch, then runs
   ``num_updates_per_batch`` epochs, each a shuffle of the B environments into
   ``num_minibatches`` minibatches of whole [T] trajectories and one Adam step per minibatch.
+  With ``cfg.target_kl``, once a minibatch's ``kl`` (at the parameters before its step) exceeds
+  it, that step and every later one of the batch leave the policy's parameters as they are (the
+  value network still steps); the metric ``policy_steps`` is the fraction of steps the policy took.
 
   Raises:
     ValueError: if ``num_envs`` is not divisible by ``cfg.num_minibatches``.
@@ -119,11 +125,16 @@ def make_ppo(observation_size: int, action_size: int, num_envs: int,
     normalizer = nets.update_normalizer(cfg.network, state.normalizer, data.obs)
 
     def minibatch_step(carry, xs):
-      params, opt_state = carry
+      params, opt_state, stopped = carry
       (mb_data, mb_reward), k = xs
       grads, metrics = grad_fn(params, normalizer, mb_data, mb_reward, k, networks, cfg)
       updates, opt_state = optimizer.update(grads, opt_state, params)
-      return (optax.apply_updates(params, updates), opt_state), metrics
+      if cfg.target_kl is not None:
+        stopped = stopped | (metrics["kl"] > cfg.target_kl)
+        updates = updates._replace(policy=jax.tree.map(
+            lambda u: jnp.where(stopped, jnp.zeros_like(u), u), updates.policy))
+        metrics["policy_steps"] = 1.0 - stopped.astype(jnp.float32)
+      return (optax.apply_updates(params, updates), opt_state, stopped), metrics
 
     def epoch(carry, k):
       k_perm, k_loss = jax.random.split(k)
@@ -131,8 +142,8 @@ def make_ppo(observation_size: int, action_size: int, num_envs: int,
       return jax.lax.scan(minibatch_step, carry,
                           (batches, jax.random.split(k_loss, cfg.num_minibatches)))
 
-    (params, opt_state), metrics = jax.lax.scan(
-        epoch, (state.params, state.opt_state),
+    (params, opt_state, _), metrics = jax.lax.scan(
+        epoch, (state.params, state.opt_state, jnp.zeros((), bool)),
         jax.random.split(key, cfg.num_updates_per_batch))
     new_state = nets.PolicyState(params=params, opt_state=opt_state, normalizer=normalizer,
                                  num_updates=state.num_updates + 1)
