@@ -97,8 +97,9 @@ class PPOConfig:
   """Clip gradients to this global norm (None: no clipping)."""
   target_kl: float | None = None
   """Stop the policy's steps for the rest of a batch once a minibatch's KL(old || new) estimate,
-  mean(rho - 1 - log rho) over it before its step, exceeds this; the value function keeps
-  training on every minibatch (as Stable-Baselines3's ``target_kl``, but only for the policy).
+  mean(rho - 1 - log rho) over it before its step, exceeds this; the policy's parameters and
+  Adam moments then stay as they are while the value function keeps training on every minibatch
+  (as Stable-Baselines3's ``target_kl``, but only for the policy).
   None: never stop, as Brax's PPO."""
   network: NetworkConfig = NetworkConfig()
 

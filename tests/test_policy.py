@@ -165,6 +165,9 @@ def test_target_kl_stops_only_the_policy():
   tight, m_tight = run(dataclasses.replace(cfg, target_kl=1e-12))
   assert float(m_tight["policy_steps"]) == 0.0
   assert equal(tight.params.policy, state.params.policy)
+  # ... and so are the policy's Adam moments (a fresh state's zeros), while the value's moved.
+  mu, mu0 = tight.opt_state[0].mu, state.opt_state[0].mu
+  assert equal(mu.policy, mu0.policy) and not equal(mu.value, mu0.value)
   close(tight.params.value, free.params.value)
   with pytest.raises(ValueError, match="target_kl"):
     PPOConfig(target_kl=0.0)

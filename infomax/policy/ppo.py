@@ -92,6 +92,24 @@ def shuffled_minibatches(tree, key: PRNGKey, num_minibatches: int):
       allowed=f"num_envs a multiple of {num_minibatches} minibatches x {{n}} devices")
 
 
+def _keep_policy_part(new_state, old_state, stopped: jax.Array):
+  """``new_state`` with the policy's part of every ``PolicyParams``-shaped node (Adam's moments)
+  taken from ``old_state`` where ``stopped``: a stopped step leaves the policy's optimiser state
+  as it was, as if the step had not been taken. Without this, the moments of steps taken at the
+  frozen parameters, all on the same batch, build one steady direction, and the next batch's
+  first steps move every weight by about the learning rate (seen: the policy stayed stopped
+  for tens of batches)."""
+  is_node = lambda x: isinstance(x, nets.PolicyParams)
+
+  def keep(new, old):
+    if not is_node(new):
+      return new
+    return new._replace(policy=jax.tree.map(lambda a, b: jnp.where(stopped, b, a),
+                                            new.policy, old.policy))
+
+  return jax.tree.map(keep, new_state, old_state, is_leaf=is_node)
+
+
 def make_ppo(observation_size: int, action_size: int, num_envs: int,
              cfg: PPOConfig = PPOConfig()) -> nets.PolicyOptimizer:
   """Builds PPO as a ``PolicyOptimizer``.
@@ -100,8 +118,9 @@ def make_ppo(observation_size: int, action_size: int, num_envs: int,
   ``num_updates_per_batch`` epochs, each a shuffle of the B environments into
   ``num_minibatches`` minibatches of whole [T] trajectories and one Adam step per minibatch.
   With ``cfg.target_kl``, once a minibatch's ``kl`` (at the parameters before its step) exceeds
-  it, that step and every later one of the batch leave the policy's parameters as they are (the
-  value network still steps); the metric ``policy_steps`` is the fraction of steps the policy took.
+  it, that step and every later one of the batch leave the policy's parameters and its Adam
+  moments as they are (the value network still steps); the metric ``policy_steps`` is the
+  fraction of steps the policy took.
 
   Raises:
     ValueError: if ``num_envs`` is not divisible by ``cfg.num_minibatches``.
@@ -128,13 +147,14 @@ def make_ppo(observation_size: int, action_size: int, num_envs: int,
       params, opt_state, stopped = carry
       (mb_data, mb_reward), k = xs
       grads, metrics = grad_fn(params, normalizer, mb_data, mb_reward, k, networks, cfg)
-      updates, opt_state = optimizer.update(grads, opt_state, params)
+      updates, new_opt_state = optimizer.update(grads, opt_state, params)
       if cfg.target_kl is not None:
         stopped = stopped | (metrics["kl"] > cfg.target_kl)
         updates = updates._replace(policy=jax.tree.map(
             lambda u: jnp.where(stopped, jnp.zeros_like(u), u), updates.policy))
+        new_opt_state = _keep_policy_part(new_opt_state, opt_state, stopped)
         metrics["policy_steps"] = 1.0 - stopped.astype(jnp.float32)
-      return (optax.apply_updates(params, updates), opt_state, stopped), metrics
+      return (optax.apply_updates(params, updates), new_opt_state, stopped), metrics
 
     def epoch(carry, k):
       k_perm, k_loss = jax.random.split(k)
