@@ -158,8 +158,8 @@ _PRESETS = {
         # the way to true-reward PPO's (150 cycles, -27.3) at cycle 110, 218 s and 341 labels
         # in, and ended at -69.2 (eval -64.1). Seeds 1 and 2 passed at cycles 70 and 125, but
         # seed 1 collapsed after cycle 140 (the policy ran away after a reward refit; PPO's
-        # target_kl=0.2 kept both seeds up, passing at cycles 95 and 140; on the CPU, 2 seeds,
-        # it removed the run-aways but passed on one seed instead of two, so it is not used)
+        # target_kl=0.2 kept both seeds up, passing at cycles 95 and 140; on the CPU, 4 seeds,
+        # it removed the run-aways but passed on 3 seeds instead of 4, so it is not used)
         # (benchmarks/README.md, end to end).
         accelerator_num_envs=2048, accelerator_cycles=150,
     ),
