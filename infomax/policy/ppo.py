@@ -93,12 +93,12 @@ def shuffled_minibatches(tree, key: PRNGKey, num_minibatches: int):
 
 
 def _keep_policy_part(new_state, old_state, stopped: jax.Array):
-  """``new_state`` with the policy's part of every ``PolicyParams``-shaped node (Adam's moments)
-  taken from ``old_state`` where ``stopped``: a stopped step leaves the policy's optimiser state
-  as it was, as if the step had not been taken. Without this, the moments of steps taken at the
-  frozen parameters, all on the same batch, build one steady direction, and the next batch's
-  first steps move every weight by about the learning rate (seen: the policy stayed stopped
-  for tens of batches)."""
+  """``new_state`` with the policy's part of every ``PolicyParams``-shaped node (the parameters
+  and Adam's moments) taken from ``old_state`` where ``stopped``: a stopped step leaves the
+  policy as it was, as if the step had not been taken. Keeping the moments matters: the moments
+  of steps taken at the frozen parameters, all on the same batch, build one steady direction,
+  and the next batch's first steps move every weight by about the learning rate (seen: the
+  policy stayed stopped for tens of batches)."""
   is_node = lambda x: isinstance(x, nets.PolicyParams)
 
   def keep(new, old):
@@ -148,13 +148,12 @@ def make_ppo(observation_size: int, action_size: int, num_envs: int,
       (mb_data, mb_reward), k = xs
       grads, metrics = grad_fn(params, normalizer, mb_data, mb_reward, k, networks, cfg)
       updates, new_opt_state = optimizer.update(grads, opt_state, params)
+      new = (optax.apply_updates(params, updates), new_opt_state)
       if cfg.target_kl is not None:
         stopped = stopped | (metrics["kl"] > cfg.target_kl)
-        updates = updates._replace(policy=jax.tree.map(
-            lambda u: jnp.where(stopped, jnp.zeros_like(u), u), updates.policy))
-        new_opt_state = _keep_policy_part(new_opt_state, opt_state, stopped)
+        new = _keep_policy_part(new, (params, opt_state), stopped)
         metrics["policy_steps"] = 1.0 - stopped.astype(jnp.float32)
-      return (optax.apply_updates(params, updates), new_opt_state, stopped), metrics
+      return (*new, stopped), metrics
 
     def epoch(carry, k):
       k_perm, k_loss = jax.random.split(k)
