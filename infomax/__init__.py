@@ -7,6 +7,8 @@ Environments (``infomax.envs``)
   ``make_env(name, **overrides) -> Env``: batched pure ``reset(keys[B, 2])`` /
   ``step(state, action[B, A])`` for ``point_nav`` (the seed's 2-D task, pure JAX) and Brax/MJX
   ``reacher``, ``hopper``, ``pendulum``. ``state.reward`` is the true reward.
+  ``reset_envs(env, B, key, stagger)``: B fresh environments, with ``stagger`` spread over their
+  episodes' phases (``stagger_episodes``; the cut first episodes are marked partial).
 
 Rollouts (``infomax.rollout``)
   ``collect(env, act, env_state, key, T) -> (env_state, Transition[T, B])``.
@@ -50,7 +52,7 @@ Several devices and hosts (``infomax.sharding``)
 
 from infomax.config import (LoopConfig, NetworkConfig, PPOConfig, QueryConfig, RewardConfig,
                             RLConfig, TRPOConfig)
-from infomax.envs import ENV_NAMES, Env, make_env
+from infomax.envs import ENV_NAMES, Env, make_env, reset_envs
 from infomax.labelers import TeacherConfig, label, teacher_preset
 from infomax.loop import Cycle, CycleState, explore_branch, labels_per_round, make_cycle
 from infomax.policy import PolicyOptimizer, PolicyState, make_ppo, make_trpo
@@ -68,5 +70,5 @@ __all__ = [
     "TRPOConfig", "TeacherConfig", "Trainer", "Transition", "collect", "episode_stats",
     "evaluate", "explore_branch", "label", "labels_per_round", "make_cycle", "make_env",
     "make_optimizer", "make_ppo", "make_query_selector", "make_reward_model", "make_trainer",
-    "make_trpo", "preset", "teacher_preset",
+    "make_trpo", "preset", "reset_envs", "teacher_preset",
 ]

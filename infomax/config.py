@@ -164,6 +164,10 @@ class RLConfig:
   """Rollout + update iterations."""
   algo: str = "ppo"
   """Policy optimiser: ppo or trpo."""
+  stagger_episodes: bool = False
+  """Start the environments at random points of their episodes (``envs.stagger_episodes``), so
+  that every rollout shorter than an episode holds all of its phases, not the same one in every
+  environment. The cut first episodes are left out of the return statistics."""
 
   def __post_init__(self):
     _positive(self, "num_envs", "unroll_length", "num_iterations")

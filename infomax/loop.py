@@ -35,7 +35,7 @@ import numpy as np
 from brax.envs.base import State
 
 from infomax.config import LoopConfig, QueryConfig, RewardConfig, RLConfig
-from infomax.envs.registry import Env
+from infomax.envs.registry import Env, reset_envs
 from infomax.labelers.synthetic import TeacherConfig, label
 from infomax.policy.networks import ActExtras, PolicyOptimizer, PolicyState
 from infomax.query.label_model import LabelModel
@@ -327,7 +327,7 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
         feature_norm=init_feature_norm(env.observation_size),
         label_model=selector.init_label_model(),
         labels=init_buffer(max(loop.label_budget, top_t), query_cfg.segment_length, feature_size),
-        env=env.reset(jax.random.split(k_env, rl.num_envs)),
+        env=reset_envs(env, rl.num_envs, k_env, rl.stagger_episodes),
         cycle=jnp.zeros((), jnp.int32), queries=jnp.zeros((), jnp.int32),
         skipped=jnp.zeros((), jnp.int32))
 

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 from brax.envs.base import State
 
 from infomax.config import PPOConfig, RLConfig, TRPOConfig
-from infomax.envs.registry import Env, physics_positions
+from infomax.envs.registry import Env, physics_positions, reset_envs
 from infomax.policy.networks import PolicyOptimizer, PolicyState
 from infomax.policy.ppo import make_ppo
 from infomax.policy.trpo import make_trpo
@@ -62,7 +62,7 @@ def make_trainer(env: Env, cfg: RLConfig, algo_cfg: PPOConfig | TRPOConfig | Non
   def init(key: PRNGKey) -> RLState:
     k_policy, k_env = jax.random.split(key)
     return RLState(policy=optimizer.init(k_policy),
-                   env=env.reset(jax.random.split(k_env, cfg.num_envs)),
+                   env=reset_envs(env, cfg.num_envs, k_env, cfg.stagger_episodes),
                    iteration=jnp.zeros((), jnp.int32))
 
   def step(state: RLState, key: PRNGKey):

@@ -55,6 +55,7 @@ def collect(env: Env, act: ActFn, env_state: State, key: PRNGKey, unroll_length:
         episode_return=nstate.info["episode_metrics"]["sum_reward"],
         metrics=dict(nstate.metrics),
         qpos=physics_positions(state) if record_qpos else None,
+        full_episode=state.info["full_episode"],
     )
     return nstate, transition
 
@@ -63,12 +64,15 @@ def collect(env: Env, act: ActFn, env_state: State, key: PRNGKey, unroll_length:
 
 
 def episode_stats(data: Transition) -> dict[str, jax.Array]:
-  """Means over the episodes that ended inside ``data`` ([T, B]); NaN where none ended.
+  """Means over the full episodes that ended inside ``data`` ([T, B]); NaN where none ended.
+
+  The cut first episodes of a staggered start (``data.full_episode`` 0) are left out: they are
+  shorter than the rest, so their returns are not comparable.
 
   Returns a dict with ``episodes`` (count), ``episode_return`` and, for each per-step env metric
   ``m``, ``final_m`` (its value at the last step of the episode).
   """
-  done = data.done
+  done = data.done if data.full_episode is None else data.done * data.full_episode
   n = done.sum()
 
   def masked_mean(x):

@@ -29,6 +29,9 @@ class Transition(NamedTuple):
     metrics: the environment's per-step metrics (e.g. point_nav's ``distance``), each [T, B].
     qpos: physics positions before each step, [T, B, nq] (``envs.physics_positions``), recorded
       only when asked for (``collect(..., record_qpos=True)``: to render segments); else None.
+    full_episode: 1 where the step belongs to an episode that began at its first step, 0 in the
+      cut first episode of a staggered start (``envs.stagger_episodes``), [T, B]; None where a
+      batch was made without an environment (tests), read as all ones.
   """
 
   obs: jax.Array
@@ -43,3 +46,4 @@ class Transition(NamedTuple):
   episode_return: jax.Array
   metrics: dict[str, jax.Array]
   qpos: jax.Array | None = None
+  full_episode: jax.Array | None = None

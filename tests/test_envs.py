@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 from brax import envs as brax_envs
 
-from infomax.envs import ENV_NAMES, make_env
+from infomax.envs import ENV_NAMES, make_env, reset_envs
+from infomax.policy.networks import ActExtras
+from infomax.rollout import collect, episode_stats
 
 
 def _keys(n, seed=0):
@@ -130,3 +132,35 @@ def test_fall_penalty_marks_the_pendulum_falls():
     make_env("pendulum", fall_terminates="no")
   with pytest.raises(ValueError, match="unknown override.*fall_penalty"):
     make_env("reacher", fall_penalty=1.0)
+
+
+def test_staggered_starts_end_episodes_apart_and_count_full_episodes_only():
+  # point_nav, 10 agent steps per episode (action_repeat 2: 20 physics steps), 64 envs spread
+  # over the phases; 25 steps of a fixed move.
+  env = make_env("point_nav", episode_length=20, action_repeat=2)
+  state = reset_envs(env, 64, jax.random.PRNGKey(3), stagger=True)
+  k = np.asarray(state.info["steps"]) / 2  # agent steps already "taken" in the first episode
+  assert set(np.unique(k)) <= set(range(10)) and len(np.unique(k)) > 5
+  np.testing.assert_array_equal(state.info["full_episode"], (k == 0).astype(np.float32))
+  act = lambda obs, key: (jnp.ones(obs.shape[:1] + (2,)), ActExtras(
+      raw_action=jnp.ones(obs.shape[:1] + (2,)), log_prob=jnp.zeros(obs.shape[:1]),
+      dist_params=jnp.zeros(obs.shape[:1] + (4,))))
+  _, data = jax.jit(collect, static_argnums=(0, 1, 4))(env, act, state, jax.random.PRNGKey(0), 25)
+  done = np.asarray(data.done)
+  # An env with offset k ends its first, cut episode after 10 - k steps, then every 10 steps.
+  for b in range(64):
+    first = int(10 - k[b]) - 1
+    np.testing.assert_array_equal(np.flatnonzero(done[:, b]), np.arange(first, 25, 10))
+    np.testing.assert_array_equal(data.full_episode[:, b],
+                                  (np.arange(25) > first) | (k[b] == 0))
+  # Every full episode makes the same 10 moves from the centre: its return is that of the
+  # unstaggered env; the cut ones are left out of the statistics.
+  plain = reset_envs(env, 1, jax.random.PRNGKey(3))
+  _, ref = collect(env, act, plain, jax.random.PRNGKey(0), 10)
+  full_return = float(ref.true_reward.sum())
+  stats = episode_stats(data)
+  expected_count = sum(len(np.arange(int(10 - k[b]) - 1, 25, 10)) - (k[b] > 0) for b in range(64))
+  assert int(stats["episodes"]) == expected_count
+  np.testing.assert_allclose(stats["episode_return"], full_return, rtol=1e-5)
+  # Unstaggered, the flag is all ones and every env ends together.
+  assert float(plain.info["full_episode"].min()) == 1.0 and float(plain.info["steps"].max()) == 0.0

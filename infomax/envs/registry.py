@@ -42,7 +42,8 @@ class Env(NamedTuple):
       per-step reward, ``state.done`` [B] marks the last step of an episode (termination or
       truncation; ``state.info['truncation']`` tells which), after which the environment resets
       itself. ``state.info['episode_metrics']['sum_reward']`` [B] is the running true return of
-      the current episode (complete where ``done``).
+      the current episode (complete where ``done``); ``state.info['full_episode']`` [B] is 0
+      while that episode is the cut first one of a staggered start (``stagger_episodes``).
     observation_size: length of the observation vector.
     action_size: length of the action vector (actions live in [-1, 1]).
     episode_length: fixed maximum episode length in physics-env steps (Brax's convention: an
@@ -83,6 +84,63 @@ def _valid_overrides(name: str) -> set[str]:
   params = inspect.signature(cls.__init__).parameters
   extra = {"fall_penalty", "fall_terminates"} if name in _TERMINATING else set()
   return common | {"backend"} | extra | (set(params) - {"self", "kwargs", "backend"})
+
+
+class FullEpisodes(brax_wrappers.Wrapper):
+  """Keeps ``info['full_episode']`` [B]: 1 while the current episode began at its first step, 0
+  during an episode whose start ``stagger_episodes`` skipped. An episode that ends sets it to 1 for
+  the next one, so only an environment's first episode can be partial."""
+
+  def reset(self, rng: jax.Array) -> State:
+    state = self.env.reset(rng)
+    state.info["full_episode"] = jnp.ones(rng.shape[:-1])
+    return state
+
+  def step(self, state: State, action: jax.Array) -> State:
+    full = state.info["full_episode"]
+    state = self.env.step(state, action)
+    state.info["full_episode"] = jnp.where(state.done, jnp.ones_like(full), full)
+    return state
+
+
+def stagger_episodes(env: "Env", state: State, key: jax.Array) -> State:
+  """Spreads a freshly reset batch of environments over the phases of their episodes.
+
+  Each environment's episode clock (Brax's ``info['steps']``) is set to k * action_repeat with k
+  uniform in [0, agent_steps_per_episode), so its first episode is cut after the remaining
+  agent_steps_per_episode - k steps and from then on the B environments end their episodes at
+  different times. Without it every environment resets at once, and each rollout shorter than an
+  episode holds one phase of it only (on reacher: the first 50 of 250 steps, the reach, then four
+  rollouts of holding the target), so the value function forgets one phase while it trains on
+  the others (seen: value-loss jumps on the first rollout of every episode, and PPO run-aways
+  that began there; 2026-12-22, benchmarks/README.md). The first, cut episode of an
+  environment with k > 0 is marked partial (``info['full_episode'] = 0``); ``collect`` records
+  the mark and ``episode_stats`` counts full episodes only. Randomising episode starts this way
+  is what massively parallel locomotion training does (Rudin et al. 2021, legged_gym).
+
+  Args:
+    env: the batched environment that made ``state``.
+    state: ``env.reset(keys)``, B environments at the first step of their episodes.
+    key: PRNG key of the offsets.
+
+  Returns:
+    ``state`` with ``info['steps']`` and ``info['full_episode']`` replaced.
+  """
+  num_envs = state.done.shape[0]
+  k = jax.random.randint(key, (num_envs,), 0, env.agent_steps_per_episode)
+  info = dict(state.info)
+  info["steps"] = (k * env.action_repeat).astype(state.info["steps"].dtype)
+  info["full_episode"] = (k == 0).astype(state.info["full_episode"].dtype)
+  return state.replace(info=info)
+
+
+def reset_envs(env: "Env", num_envs: int, key: jax.Array, stagger: bool = False) -> State:
+  """``num_envs`` fresh environments (``env.reset`` on ``split(key, num_envs)``), spread over
+  their episodes' phases with ``stagger_episodes`` (key ``fold_in(key, 1)``) when ``stagger``."""
+  state = env.reset(jax.random.split(key, num_envs))
+  if stagger:
+    state = stagger_episodes(env, state, jax.random.fold_in(key, 1))
+  return state
 
 
 class FallPenalty(brax_wrappers.Wrapper):
@@ -180,7 +238,8 @@ def make_env(name: str, **overrides: Any) -> Env:
     raw = base = brax_envs.get_environment(brax_name, backend=backend, **overrides)
     if fall_penalty or not fall_terminates:
       base = FallPenalty(raw, fall_penalty, fall_terminates)
-  wrapped = brax_wrappers.wrap(base, episode_length=episode_length, action_repeat=action_repeat)
+  wrapped = FullEpisodes(brax_wrappers.wrap(base, episode_length=episode_length,
+                                            action_repeat=action_repeat))
   return Env(
       name=name,
       reset=wrapped.reset,
