@@ -10,6 +10,8 @@ optimise as an explicit [T, B] argument — the one seam through which a learned
 
 from __future__ import annotations
 
+from typing import Any, NamedTuple
+
 import jax
 import jax.numpy as jnp
 import optax
@@ -110,6 +112,15 @@ def _keep_policy_part(new_state, old_state, stopped: jax.Array):
   return jax.tree.map(keep, new_state, old_state, is_leaf=is_node)
 
 
+class _StepCarry(NamedTuple):
+  """What the minibatch steps of one update carry: the parameters, the optimiser state, and
+  whether ``target_kl`` has stopped the policy for the rest of the batch (bool scalar)."""
+
+  params: nets.PolicyParams
+  opt_state: Any
+  stopped: jax.Array
+
+
 def make_ppo(observation_size: int, action_size: int, num_envs: int,
              cfg: PPOConfig = PPOConfig()) -> nets.PolicyOptimizer:
   """Builds PPO as a ``PolicyOptimizer``.
@@ -143,17 +154,18 @@ def make_ppo(observation_size: int, action_size: int, num_envs: int,
   def update(state: nets.PolicyState, data: Transition, reward: jax.Array, key: PRNGKey):
     normalizer = nets.update_normalizer(cfg.network, state.normalizer, data.obs)
 
-    def minibatch_step(carry, xs):
-      params, opt_state, stopped = carry
+    def minibatch_step(carry: _StepCarry, xs):
       (mb_data, mb_reward), k = xs
-      grads, metrics = grad_fn(params, normalizer, mb_data, mb_reward, k, networks, cfg)
-      updates, new_opt_state = optimizer.update(grads, opt_state, params)
-      new = (optax.apply_updates(params, updates), new_opt_state)
+      grads, metrics = grad_fn(carry.params, normalizer, mb_data, mb_reward, k, networks, cfg)
+      updates, opt_state = optimizer.update(grads, carry.opt_state, carry.params)
+      new = _StepCarry(params=optax.apply_updates(carry.params, updates), opt_state=opt_state,
+                       stopped=carry.stopped)
       if cfg.target_kl is not None:
-        stopped = stopped | (metrics["kl"] > cfg.target_kl)
-        new = _keep_policy_part(new, (params, opt_state), stopped)
+        stopped = carry.stopped | (metrics["kl"] > cfg.target_kl)
+        new = _keep_policy_part(new._replace(stopped=stopped), carry._replace(stopped=stopped),
+                                stopped)
         metrics["policy_steps"] = 1.0 - stopped.astype(jnp.float32)
-      return (*new, stopped), metrics
+      return new, metrics
 
     def epoch(carry, k):
       k_perm, k_loss = jax.random.split(k)
@@ -161,11 +173,12 @@ def make_ppo(observation_size: int, action_size: int, num_envs: int,
       return jax.lax.scan(minibatch_step, carry,
                           (batches, jax.random.split(k_loss, cfg.num_minibatches)))
 
-    (params, opt_state, _), metrics = jax.lax.scan(
-        epoch, (state.params, state.opt_state, jnp.zeros((), bool)),
+    carry, metrics = jax.lax.scan(
+        epoch, _StepCarry(params=state.params, opt_state=state.opt_state,
+                          stopped=jnp.zeros((), bool)),
         jax.random.split(key, cfg.num_updates_per_batch))
-    new_state = nets.PolicyState(params=params, opt_state=opt_state, normalizer=normalizer,
-                                 num_updates=state.num_updates + 1)
+    new_state = nets.PolicyState(params=carry.params, opt_state=carry.opt_state,
+                                 normalizer=normalizer, num_updates=state.num_updates + 1)
     return new_state, jax.tree.map(jnp.mean, metrics)
 
   return nets.PolicyOptimizer(init=init, act=act, mode=mode, update=update, networks=networks)
