@@ -157,10 +157,12 @@ _PRESETS = {
         # PPO's -27.7. At 150 cycles (61M env steps) on one H200 (2026-12-21) it passed 90% of
         # the way to true-reward PPO's (150 cycles, -27.3) at cycle 110, 218 s and 341 labels
         # in, and ended at -69.2 (eval -64.1). Seeds 1 and 2 passed at cycles 70 and 125, but
-        # seed 1 collapsed after cycle 140 (the policy ran away after a reward refit; PPO's
-        # target_kl=0.2 kept both seeds up, passing at cycles 95 and 140; on the CPU, 4 seeds,
-        # it removed the run-aways but passed on 3 seeds instead of 4, so it is not used)
-        # (benchmarks/README.md, end to end).
+        # seed 1 collapsed after cycle 140 (a PPO run-away with a reward that still ranked the
+        # segments well). Neither PPO's target_kl=0.2 nor rl.stagger_episodes is used: on seeds
+        # 0-2 at these sizes each lost one seed of three too (target_kl: a run-away with the
+        # policy stopped; staggered starts: two seeds ended higher than any here, -61.5 and
+        # -60.7, one reward model failed), and on the CPU (4 seeds) neither ended higher
+        # (2026-12-22, benchmarks/README.md, end to end).
         accelerator_num_envs=2048, accelerator_cycles=150,
     ),
     "hopper": Preset(

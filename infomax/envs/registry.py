@@ -112,8 +112,9 @@ def stagger_episodes(env: "Env", state: State, key: jax.Array) -> State:
   different times. Without it every environment resets at once, and each rollout shorter than an
   episode holds one phase of it only (on reacher: the first 50 of 250 steps, the reach, then four
   rollouts of holding the target), so the value function forgets one phase while it trains on
-  the others (seen: value-loss jumps on the first rollout of every episode, and PPO run-aways
-  that began there; 2026-12-22, benchmarks/README.md). The first, cut episode of an
+  the others (seen on reacher: the value loss's median is 1.7-7x higher on the first rollout of
+  an episode, and a true-reward run-away began on one; with staggered starts both went away,
+  CPU, 2026-12-22, benchmarks/README.md, end to end). The first, cut episode of an
   environment with k > 0 is marked partial (``info['full_episode'] = 0``); ``collect`` records
   the mark and ``episode_stats`` counts full episodes only. Randomising episode starts this way
   is what massively parallel locomotion training does (Rudin et al. 2021, legged_gym).
