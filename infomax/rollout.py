@@ -55,7 +55,8 @@ def collect(env: Env, act: ActFn, env_state: State, key: PRNGKey, unroll_length:
         episode_return=nstate.info["episode_metrics"]["sum_reward"],
         metrics=dict(nstate.metrics),
         qpos=physics_positions(state) if record_qpos else None,
-        full_episode=state.info["full_episode"],
+        # None for an environment made without ``envs.FullEpisodes`` (every episode counts).
+        full_episode=state.info.get("full_episode"),
     )
     return nstate, transition
 

@@ -164,6 +164,17 @@ def test_target_kl_stops_only_the_policy():
   assert float(m_loose["policy_steps"]) == 1.0
   tight, m_tight = run(dataclasses.replace(cfg, target_kl=1e-12))
   assert float(m_tight["policy_steps"]) == 0.0
+  # With the policy held at the acting parameters every step's KL is the statistics' refresh
+  # alone: over each epoch's two equal minibatches its mean is the batch's normalizer_kl.
+  assert float(m_tight["normalizer_kl"]) > 1e-3
+  np.testing.assert_allclose(m_tight["kl"], m_tight["normalizer_kl"], rtol=1e-4)
+  np.testing.assert_allclose(m_loose["normalizer_kl"], m_tight["normalizer_kl"], rtol=1e-6)
+  # Without observation statistics nothing but the steps moves the policy.
+  plain = dataclasses.replace(cfg, network=dataclasses.replace(SMALL_NET,
+                                                               normalize_observations=False))
+  p_state, p_data = _point_nav_batch(make_ppo(2, 2, 16, plain))
+  _, m_plain = jax.jit(make_ppo(2, 2, 16, plain).update)(p_state, p_data, p_data.true_reward, key)
+  assert abs(float(m_plain["normalizer_kl"])) < 1e-9
   assert equal(tight.params.policy, state.params.policy)
   # ... and so are the policy's Adam moments (a fresh state's zeros), while the value's moved.
   mu, mu0 = tight.opt_state[0].mu, state.opt_state[0].mu

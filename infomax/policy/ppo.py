@@ -131,7 +131,9 @@ def make_ppo(observation_size: int, action_size: int, num_envs: int,
   With ``cfg.target_kl``, once a minibatch's ``kl`` (at the parameters before its step) exceeds
   it, that step and every later one of the batch leave the policy's parameters and its Adam
   moments as they are (the value network still steps); the metric ``policy_steps`` is the
-  fraction of steps the policy took.
+  fraction of steps the policy took. The metric ``normalizer_kl`` is the KL estimate between
+  the acting policy and the same parameters under the refreshed observation statistics, before
+  any step: the part of an update's move that no step made.
 
   Raises:
     ValueError: if ``num_envs`` is not divisible by ``cfg.num_minibatches``.
@@ -153,6 +155,13 @@ def make_ppo(observation_size: int, action_size: int, num_envs: int,
 
   def update(state: nets.PolicyState, data: Transition, reward: jax.Array, key: PRNGKey):
     normalizer = nets.update_normalizer(cfg.network, state.normalizer, data.obs)
+    # How far the observation statistics' refresh alone moves the policy from the one that
+    # acted: KL(behaviour || the same parameters under the new statistics), k3 estimate.
+    dist = networks.parametric_action_distribution
+    log_ratio0 = dist.log_prob(networks.policy_network.apply(normalizer, state.params.policy,
+                                                             data.obs),
+                               data.raw_action) - data.log_prob
+    normalizer_kl = jnp.mean(jnp.expm1(log_ratio0) - log_ratio0)
 
     def minibatch_step(carry: _StepCarry, xs):
       (mb_data, mb_reward), k = xs
@@ -179,6 +188,6 @@ def make_ppo(observation_size: int, action_size: int, num_envs: int,
         jax.random.split(key, cfg.num_updates_per_batch))
     new_state = nets.PolicyState(params=carry.params, opt_state=carry.opt_state,
                                  normalizer=normalizer, num_updates=state.num_updates + 1)
-    return new_state, jax.tree.map(jnp.mean, metrics)
+    return new_state, {**jax.tree.map(jnp.mean, metrics), "normalizer_kl": normalizer_kl}
 
   return nets.PolicyOptimizer(init=init, act=act, mode=mode, update=update, networks=networks)
