@@ -47,6 +47,12 @@ def gae(data: Transition, reward: jax.Array, values: jax.Array, bootstrap: jax.A
                      discount=discounting)
 
 
+def k3_kl(log_ratio: jax.Array) -> jax.Array:
+  """KL(old || new) >= 0 from log rho = log pi_new - log pi_old on samples of the old policy:
+  mean(rho - 1 - log rho), unbiased (Schulman's k3 estimator)."""
+  return jnp.mean(jnp.expm1(log_ratio) - log_ratio)
+
+
 def ppo_loss(params: nets.PolicyParams, normalizer, data: Transition, reward: jax.Array,
              key: PRNGKey, networks: nets.PolicyNetworks, cfg: PPOConfig):
   """Total PPO loss on a [T, B] batch: policy + vf_coefficient/2 * value MSE - entropy_cost * H.
@@ -70,8 +76,7 @@ def ppo_loss(params: nets.PolicyParams, normalizer, data: Transition, reward: ja
   metrics = {"policy_loss": policy_loss, "value_loss": v_loss, "entropy": entropy,
              "approx_kl": jnp.mean(-log_ratio)}
   if cfg.target_kl is not None:
-    # KL(old || new) >= 0, unbiased on samples of the old policy (Schulman's k3 estimator).
-    metrics["kl"] = jnp.mean(jnp.expm1(log_ratio) - log_ratio)
+    metrics["kl"] = k3_kl(log_ratio)
   return loss, metrics
 
 
@@ -156,12 +161,10 @@ def make_ppo(observation_size: int, action_size: int, num_envs: int,
   def update(state: nets.PolicyState, data: Transition, reward: jax.Array, key: PRNGKey):
     normalizer = nets.update_normalizer(cfg.network, state.normalizer, data.obs)
     # How far the observation statistics' refresh alone moves the policy from the one that
-    # acted: KL(behaviour || the same parameters under the new statistics), k3 estimate.
-    dist = networks.parametric_action_distribution
-    log_ratio0 = dist.log_prob(networks.policy_network.apply(normalizer, state.params.policy,
-                                                             data.obs),
-                               data.raw_action) - data.log_prob
-    normalizer_kl = jnp.mean(jnp.expm1(log_ratio0) - log_ratio0)
+    # acted: KL(behaviour || the same parameters under the new statistics).
+    logits0 = networks.policy_network.apply(normalizer, state.params.policy, data.obs)
+    normalizer_kl = k3_kl(networks.parametric_action_distribution.log_prob(logits0, data.raw_action)
+                          - data.log_prob)
 
     def minibatch_step(carry: _StepCarry, xs):
       (mb_data, mb_reward), k = xs
@@ -171,8 +174,7 @@ def make_ppo(observation_size: int, action_size: int, num_envs: int,
                        stopped=carry.stopped)
       if cfg.target_kl is not None:
         stopped = carry.stopped | (metrics["kl"] > cfg.target_kl)
-        new = _keep_policy_part(new._replace(stopped=stopped), carry._replace(stopped=stopped),
-                                stopped)
+        new = _keep_policy_part(new, carry, stopped)._replace(stopped=stopped)
         metrics["policy_steps"] = 1.0 - stopped.astype(jnp.float32)
       return new, metrics
 
