@@ -418,7 +418,12 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
                                               keys.update)
     state = state._replace(policy=policy, reward_norm=reward_norm, feature_norm=feature_norm,
                            env=env_state)
-    return state, data, {**policy_metrics, **episode_stats(data)}
+    # The normalised policy reward of this batch: its std is near 1 while the running moments
+    # follow r_hat; a jump in either tells that the value targets moved (a refit, or r_hat
+    # extrapolating on new states).
+    reward_metrics = {"policy_reward_std": jnp.std(reward),
+                      "policy_reward_absmax": jnp.max(jnp.abs(reward))}
+    return state, data, {**policy_metrics, **reward_metrics, **episode_stats(data)}
 
   def finish(state: CycleState, cycle_metrics: dict, label_metrics: dict):
     state = state._replace(cycle=state.cycle + 1)
