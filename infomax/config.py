@@ -310,6 +310,12 @@ class RewardConfig:
   norm_decay: float = 0.99
   """Decay of the running mean/variance that normalise the policy reward (0: each batch's own
   statistics; 1: equal weight to every batch so far)."""
+  clip: float | None = None
+  """Clip the normalised policy reward to [-clip, clip] (as Stable-Baselines3's VecNormalize
+  clips its normalised rewards, there at 10). r_hat extrapolates on states its labels did not
+  cover: on reacher a few states of a batch got 40-60 standard deviations after a refit, the
+  value loss rose from about 2 to 600 and PPO's policy ran away (CPU, 2026-12-22,
+  benchmarks/README.md, end to end). None: no clipping."""
 
   def __post_init__(self):
     object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
@@ -326,6 +332,7 @@ class RewardConfig:
     _check(self.policy_reward in POLICY_REWARD_MODES, "policy_reward", self.policy_reward,
            ", ".join(POLICY_REWARD_MODES))
     _check(0 <= self.norm_decay <= 1, "norm_decay", self.norm_decay, "0 <= value <= 1")
+    _check(self.clip is None or self.clip > 0, "clip", self.clip, "None or a number > 0")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -9,7 +9,8 @@ the policy, so the reward's scale stays put while the model changes:
     alpha = max(1 - decay, 1 / (n + 1)),     delta = mean_batch - m,
     m <- m + alpha delta,     v <- (1 - alpha) (v + alpha delta^2) + alpha var_batch,
 
-after n earlier batches, and the policy optimises (r_hat - m) / sqrt(v + 1e-8). The 1 / (n + 1)
+after n earlier batches, and the policy optimises (r_hat - m) / sqrt(v + 1e-8), clipped to
+[-c, c] where ``RewardConfig.clip`` = c is set. The 1 / (n + 1)
 floor makes the first batches an exact pooled average (the first batch uses its own statistics);
 ``decay = 1`` keeps that equal weighting forever (cumulative statistics), smaller values forget
 old models' rewards within about 1 / (1 - decay) updates.
@@ -67,7 +68,7 @@ class PolicyReward(NamedTuple):
     reward: ``reward(params, normalizer, obs [..., obs_dim], action [..., act_dim], key)
       -> (reward [...], normalizer)``: the raw reward (posterior mean, or one posterior sample
       drawn from ``key`` and shared by the whole batch), merged into the running moments, then
-      normalised with the updated moments. Call it once per policy update on the update's whole
+      normalised with the updated moments (and clipped, with ``RewardConfig.clip``). Call it once per policy update on the update's whole
       [T, B] batch, with a fresh key.
   """
 
@@ -87,6 +88,9 @@ def make_policy_reward(model: RewardModel, cfg: RewardConfig) -> PolicyReward:
     else:
       raw = model.sample(params, x, key)
     normalizer = update_normalizer(normalizer, raw, cfg.norm_decay)
-    return normalize(normalizer, raw), normalizer
+    reward = normalize(normalizer, raw)
+    if cfg.clip is not None:
+      reward = jnp.clip(reward, -cfg.clip, cfg.clip)
+    return reward, normalizer
 
   return PolicyReward(init=init_normalizer, reward=reward)
