@@ -1,5 +1,6 @@
 """Reward models: known answers, closed form vs Monte Carlo, jit/vmap laws, point_nav learning."""
 
+import dataclasses
 import functools
 import math
 
@@ -322,6 +323,30 @@ def test_policy_reward_modes_and_running_normalisation():
   n = policy_reward.update_normalizer(policy_reward.update_normalizer(n0, b1, 0.0), b2, 0.0)
   np.testing.assert_allclose([n.mean, n.var], [6.0, 4.0], rtol=1e-6)
   np.testing.assert_allclose(policy_reward.normalize(n, jnp.array([8.0])), [1.0], rtol=1e-6)
+
+
+def test_policy_reward_clip_bounds_the_normalised_reward_only():
+  # 31 observations at 0 and one far out: the first batch's own moments put the outlier at
+  # (x - mean) / std = sqrt(31) = 5.57 standard deviations whatever r_hat's value there, and the
+  # 31 others at -1 / sqrt(31) = -0.18.
+  obs = jnp.zeros((32, 1, 2)).at[7, 0].set(jnp.array([30.0, -20.0]))
+  action = jnp.zeros((32, 1, 2))
+  base = RewardConfig(policy_reward="mean", hidden=(8,), init_std=0.1)
+  model = make_reward_model(base, 4)
+  params = model.init(KEY).params
+  plain = policy_reward.make_policy_reward(model, base)
+  clipped = policy_reward.make_policy_reward(model, dataclasses.replace(base, clip=2.0))
+  r, n = jax.jit(plain.reward)(params, plain.init(), obs, action, KEY)
+  rc, nc = jax.jit(clipped.reward)(params, clipped.init(), obs, action, KEY)
+  sign = np.sign(float(r[7, 0]))
+  np.testing.assert_allclose(r[7, 0], sign * np.sqrt(31.0), rtol=1e-3)
+  np.testing.assert_allclose(rc[7, 0], sign * 2.0, rtol=1e-6)
+  np.testing.assert_allclose(rc[:7], r[:7], rtol=1e-6)            # inside the bound: unchanged
+  np.testing.assert_allclose(r[:7], -sign / np.sqrt(31.0), rtol=1e-3)
+  # The running moments are those of the raw reward, clipped or not.
+  np.testing.assert_allclose([nc.mean, nc.var], [n.mean, n.var], rtol=1e-6)
+  with pytest.raises(ValueError, match="clip=0.0 is invalid"):
+    RewardConfig(clip=0.0)
 
 
 def test_config_validation_names_field_and_allowed():
