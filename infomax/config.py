@@ -41,6 +41,10 @@ class NetworkConfig:
   """Action distribution: tanh_normal (squashed Gaussian) or normal (Gaussian, learned std)."""
   normalize_observations: bool = True
   """Normalise observations with running mean/std (Brax's running_statistics)."""
+  obs_clip: float | None = None
+  """With ``normalize_observations``: clip the normalised observations to [-obs_clip, obs_clip]
+  (Brax's ``running_statistics.normalize(max_abs_value=...)``; Stable-Baselines3's VecNormalize
+  clips at 10). None: no clipping, as Brax's PPO."""
   min_std: float = BRAX_MIN_STD
   """tanh_normal only: the pre-tanh Gaussian's std is softplus(raw) + min_std (Brax's default,
   1e-3). A larger floor keeps the policy's log-probabilities from becoming so sharp that one PPO
@@ -62,6 +66,8 @@ class NetworkConfig:
     _check(self.distribution in DISTRIBUTIONS, "distribution", self.distribution,
            ", ".join(DISTRIBUTIONS))
     _check(self.min_std > 0, "min_std", self.min_std, "a positive float")
+    _check(self.obs_clip is None or self.obs_clip > 0, "obs_clip", self.obs_clip,
+           "None or a number > 0")
     _check(self.std_scale > 0, "std_scale", self.std_scale, "a positive float")
     _check(self.distribution == "tanh_normal" or self.std_scale == 1.0, "std_scale",
            self.std_scale, "1.0 unless distribution is tanh_normal")

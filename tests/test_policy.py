@@ -266,3 +266,27 @@ def test_std_scale_multiplies_the_tanh_normal_scale():
     NetworkConfig(std_scale=0.0)
   with pytest.raises(ValueError, match="std_scale"):
     NetworkConfig(std_scale=0.5, distribution="normal")
+
+
+def test_obs_clip_bounds_the_normalised_observation():
+  from brax.training.acme import running_statistics
+  from infomax.policy.networks import init_params, make_networks, update_normalizer
+
+  # Statistics of a batch with mean 1 and std 2 in every entry: x = 41 is 20 std out; x = 3 is 1.
+  batch = jnp.array([[-1.0, -1.0, -1.0], [3.0, 3.0, 3.0]])
+  far, near = jnp.array([[41.0, 3.0, 1.0]]), jnp.array([[11.0, 3.0, 1.0]])  # 20 and 5 std out
+  outs = {}
+  for clip in (None, 5.0):
+    cfg = NetworkConfig(policy_hidden=(8,), value_hidden=(8,), obs_clip=clip)
+    nets = make_networks(3, 2, cfg)
+    params, norm = init_params(nets, 3, jax.random.PRNGKey(0))
+    norm = update_normalizer(cfg, norm, batch)
+    np.testing.assert_allclose(running_statistics.normalize(far, norm), [[20.0, 1.0, 0.0]],
+                               rtol=1e-5)
+    outs[clip] = [nets.policy_network.apply(norm, params.policy, x) for x in (far, near)]
+  # Clipped at 5 std, 20 std out acts as 5 std out; unclipped it does not.
+  np.testing.assert_allclose(outs[5.0][0], outs[5.0][1], rtol=1e-6)
+  np.testing.assert_allclose(outs[5.0][1], outs[None][1], rtol=1e-6)
+  assert not np.allclose(outs[None][0], outs[None][1])
+  with pytest.raises(ValueError, match="obs_clip"):
+    NetworkConfig(obs_clip=-1.0)

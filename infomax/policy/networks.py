@@ -7,6 +7,7 @@ distributions), so a comparison against Brax's PPO differs only in the optimiser
 
 from __future__ import annotations
 
+import functools
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -76,8 +77,12 @@ class PolicyOptimizer(NamedTuple):
 
 def make_networks(observation_size: int, action_size: int, cfg: NetworkConfig) -> PolicyNetworks:
   """Brax PPO networks for the given sizes and ``NetworkConfig``."""
-  preprocess = (running_statistics.normalize if cfg.normalize_observations
-                else brax_types.identity_observation_preprocessor)
+  if not cfg.normalize_observations:
+    preprocess = brax_types.identity_observation_preprocessor
+  elif cfg.obs_clip is None:
+    preprocess = running_statistics.normalize
+  else:
+    preprocess = functools.partial(running_statistics.normalize, max_abs_value=cfg.obs_clip)
   nets = ppo_networks.make_ppo_networks(
       observation_size,
       action_size,
