@@ -162,7 +162,10 @@ _PRESETS = {
         # 0-2 at these sizes each lost one seed of three too (target_kl: a run-away with the
         # policy stopped; staggered starts: two seeds ended higher than any here, -61.5 and
         # -60.7, one reward model failed), and on the CPU (4 seeds) neither ended higher
-        # (2026-12-22, benchmarks/README.md, end to end).
+        # (2026-12-22, benchmarks/README.md, end to end). Nor is algo.network.obs_clip: on the
+        # CPU (4 seeds) clipped observations kept the run-aways short (approx KL at most 8.4
+        # against 51) without a higher final return (-72.6 against -66.3; eval -58.3 against
+        # -59.8); not yet run at these sizes (2026-12-22).
         accelerator_num_envs=2048, accelerator_cycles=150,
     ),
     "hopper": Preset(
