@@ -319,9 +319,11 @@ class RewardConfig:
   clip: float | None = None
   """Clip the normalised policy reward to [-clip, clip] (as Stable-Baselines3's VecNormalize
   clips its normalised rewards, there at 10). r_hat extrapolates on states its labels did not
-  cover: on reacher a few states of a batch got 40-60 standard deviations after a refit, the
-  value loss rose from about 2 to 600 and PPO's policy ran away (CPU, 2026-12-22,
-  benchmarks/README.md, end to end). None: no clipping."""
+  cover: on reacher a few states of a batch got 35-60 standard deviations at an episode's
+  start, the value loss rose from about 2 to 600-950 and PPO's policy ran away. Clipping at 5
+  did not stop that: the observation normaliser kept the run-away going, and it lasted longer
+  (CPU, 2026-12-22, benchmarks/README.md, end to end; ``NetworkConfig.obs_clip`` did stop it).
+  None: no clipping."""
 
   def __post_init__(self):
     object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))

@@ -68,8 +68,8 @@ class PolicyReward(NamedTuple):
     reward: ``reward(params, normalizer, obs [..., obs_dim], action [..., act_dim], key)
       -> (reward [...], normalizer)``: the raw reward (posterior mean, or one posterior sample
       drawn from ``key`` and shared by the whole batch), merged into the running moments, then
-      normalised with the updated moments (and clipped, with ``RewardConfig.clip``). Call it once per policy update on the update's whole
-      [T, B] batch, with a fresh key.
+      normalised with the updated moments (and clipped, with ``RewardConfig.clip``). Call it
+      once per policy update on the update's whole [T, B] batch, with a fresh key.
   """
 
   init: Callable[[], RewardNormalizer]
