@@ -44,10 +44,10 @@ class NetworkConfig:
   obs_clip: float | None = None
   """With ``normalize_observations``: clip the normalised observations to [-obs_clip, obs_clip]
   (Brax's ``running_statistics.normalize(max_abs_value=...)``; Stable-Baselines3's VecNormalize
-  clips at 10). On reacher at 5 it kept a run-away's few outlying states from moving the
-  normaliser, and so the policy, by 20-180 nats an update; PPO's approx KL stayed at most 8.4
-  against 51 (CPU, 4 seeds, 2026-12-22, benchmarks/README.md, end to end). None: no clipping,
-  as Brax's PPO."""
+  clips at 10). On reacher at 5, the refresh of the statistics moved the policy by at most
+  0.056 nats an update (``normalizer_kl``; 20-180 in a run-away without it), and PPO's approx
+  KL stayed at most 8.4 against 51 (CPU, 4 seeds, 2026-12-22, benchmarks/README.md, end to
+  end). None: no clipping, as Brax's PPO."""
   min_std: float = BRAX_MIN_STD
   """tanh_normal only: the pre-tanh Gaussian's std is softplus(raw) + min_std (Brax's default,
   1e-3). A larger floor keeps the policy's log-probabilities from becoming so sharp that one PPO
