@@ -77,12 +77,9 @@ class PolicyOptimizer(NamedTuple):
 
 def make_networks(observation_size: int, action_size: int, cfg: NetworkConfig) -> PolicyNetworks:
   """Brax PPO networks for the given sizes and ``NetworkConfig``."""
-  if not cfg.normalize_observations:
-    preprocess = brax_types.identity_observation_preprocessor
-  elif cfg.obs_clip is None:
-    preprocess = running_statistics.normalize
-  else:
-    preprocess = functools.partial(running_statistics.normalize, max_abs_value=cfg.obs_clip)
+  # max_abs_value=None (obs_clip unset) is Brax's own default: no clipping.
+  preprocess = (functools.partial(running_statistics.normalize, max_abs_value=cfg.obs_clip)
+                if cfg.normalize_observations else brax_types.identity_observation_preprocessor)
   nets = ppo_networks.make_ppo_networks(
       observation_size,
       action_size,
