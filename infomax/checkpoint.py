@@ -26,7 +26,31 @@ def _nonempty(tree: Any) -> dict[str, Any]:
 def _manager(directory: str, max_to_keep: int = 2) -> ocp.CheckpointManager:
   options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True,
                                          enable_async_checkpointing=False)
-  return ocp.CheckpointManager(os.path.abspath(directory), options=options)
+  return ocp.CheckpointManager(os.path.abspath(directory), options=options,
+                               item_handlers=ocp.StandardCheckpointHandler())
+
+
+def _check_fits(directory: str, step: int, stored: Any, abstract_tree: Any) -> None:
+  """Raises ValueError naming the first array where checkpoint ``step`` (its metadata
+  ``stored``: flat index -> shape, dtype) and ``abstract_tree`` differ."""
+  wanted = {str(i): (path, leaf) for i, (path, leaf)
+            in enumerate(jax.tree_util.tree_flatten_with_path(abstract_tree)[0])
+            if np.size(leaf) > 0}
+  where = f"checkpoint {step} in {directory!r}"
+  hint = ("it was written by another version of infomax or another configuration; start a "
+          "new run with --out, or resume with the version that wrote it")
+  for key, (path, leaf) in wanted.items():
+    name = jax.tree_util.keystr(path)
+    if key not in stored:
+      raise ValueError(f"{where} holds {len(stored)} arrays, this run's state {len(wanted)}; "
+                       f"it has nothing for {name} {tuple(leaf.shape)}: {hint}")
+    shape, dtype = tuple(stored[key].shape), np.dtype(stored[key].dtype)
+    if shape != tuple(leaf.shape) or dtype != np.dtype(leaf.dtype):
+      raise ValueError(f"{where}: array {key} is {dtype}{list(shape)}, this run's state wants "
+                       f"{np.dtype(leaf.dtype)}{list(leaf.shape)} for {name}: {hint}")
+  if len(stored) != len(wanted):
+    raise ValueError(f"{where} holds {len(stored)} arrays, this run's state {len(wanted)}: "
+                     f"{hint}")
 
 
 def save(directory: str, step: int, tree: Any) -> None:
@@ -56,11 +80,14 @@ def restore(directory: str, abstract_tree: Any, step: int | None = None) -> tupl
 
   Raises:
     FileNotFoundError: if ``directory`` holds no checkpoint.
+    ValueError: if the checkpoint's arrays do not fit ``abstract_tree`` (their number, shapes
+      or dtypes differ, e.g. a checkpoint of another infomax version); names the first one.
   """
   with _manager(directory) as mngr:
     step = mngr.latest_step() if step is None else step
     if step is None:
       raise FileNotFoundError(f"no checkpoint in {directory!r}")
+    _check_fits(directory, step, mngr.item_metadata(step), abstract_tree)
     saved = mngr.restore(step, args=ocp.args.StandardRestore(_nonempty(abstract_tree)))
   leaves, treedef = jax.tree.flatten(abstract_tree)
   leaves = [saved[str(i)] if str(i) in saved else np.zeros(leaf.shape, leaf.dtype)

@@ -510,7 +510,7 @@ def main(argv=None) -> int:
     abstract = sharded.abstract_state(args.seeds)
     try:
       done, state = checkpoint.restore(ckpt_dir, abstract)
-    except FileNotFoundError as e:
+    except (FileNotFoundError, ValueError) as e:
       return _fail(f"--resume: {e}")
   else:
     state = vinit(k_init)
