@@ -134,8 +134,10 @@ def test_selector_schemes_on_the_last_layer(scheme):
   slow = sel.score(state.params, label_model, segments[index], key)
   np.testing.assert_allclose(fast, slow, rtol=1e-4, atol=1e-7)
   if scheme == "infogain":
+    # The same function jitted and op by op: float32 rounding only (1.4e-6 relative was seen on
+    # one CPU, so 1e-6 was too tight).
     np.testing.assert_allclose(fast, laplace_gain_segments(
-        state.params, segments, index, key, label_model.log_tie, num_samples=8), rtol=1e-6)
+        state.params, segments, index, key, label_model.log_tie, num_samples=8), rtol=1e-5)
   by_segments(state.params, label_model, segments + 0.01, index, key)
   assert by_segments._cache_size() == 1
   zeros = jnp.zeros(8, jnp.int32)
