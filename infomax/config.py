@@ -306,6 +306,12 @@ class RewardConfig:
   fingertip-to-target vector, the feature its reward depends on. On, the mean-field BNN's
   posterior std grows with the distance from m (its std depends on the input's magnitude), so
   it is smallest around the first rollout's states (tests/test_reward.py)."""
+  input_clip: float | None = None
+  """With ``normalize_inputs``: clip r_hat's standardised observation input to
+  [-input_clip, input_clip], so that on states far outside the first rollout's (whose statistics
+  standardise it) r_hat cannot extrapolate without bound. The same clip applies to the labelled
+  segments, the candidates and the policy reward, so every prediction sees one function. None:
+  no clipping."""
   hidden_obs: tuple[int, ...] = ()
   """Observation entries r_hat does not see (zeroed in its input, after ``normalize_inputs``),
   e.g. parts of the state that the agent cannot change. Reacher's observation holds the target's
@@ -344,6 +350,10 @@ class RewardConfig:
            ", ".join(POLICY_REWARD_MODES))
     _check(0 <= self.norm_decay <= 1, "norm_decay", self.norm_decay, "0 <= value <= 1")
     _check(self.clip is None or self.clip > 0, "clip", self.clip, "None or a number > 0")
+    _check(self.input_clip is None or self.input_clip > 0, "input_clip", self.input_clip,
+           "None or a number > 0")
+    _check(self.input_clip is None or self.normalize_inputs, "input_clip", self.input_clip,
+           "None unless normalize_inputs=True (it clips the standardised input)")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -206,10 +206,14 @@ def labels_per_round(cfg: LoopConfig) -> np.ndarray:
 
 def reward_view(data, norm: FeatureNorm, reward_cfg: RewardConfig):
   """The rollout as the reward model sees it: observations standardised by ``norm`` if
-  ``reward_cfg.normalize_inputs``, ``reward_cfg.hidden_obs`` entries zeroed, actions zeroed
-  unless ``reward_cfg.use_action``. Shapes as ``data``'s."""
+  ``reward_cfg.normalize_inputs`` (then clipped to +-``reward_cfg.input_clip`` where set),
+  ``reward_cfg.hidden_obs`` entries zeroed, actions zeroed unless ``reward_cfg.use_action``.
+  Shapes as ``data``'s."""
   if reward_cfg.normalize_inputs:
-    data = data._replace(obs=(data.obs - norm.mean) / norm.std)
+    obs = (data.obs - norm.mean) / norm.std
+    if reward_cfg.input_clip is not None:
+      obs = jnp.clip(obs, -reward_cfg.input_clip, reward_cfg.input_clip)
+    data = data._replace(obs=obs)
   if reward_cfg.hidden_obs:
     data = data._replace(obs=data.obs.at[..., list(reward_cfg.hidden_obs)].set(0.0))
   if reward_cfg.use_action:
@@ -421,8 +425,12 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
     # The normalised policy reward of this batch: its std is near 1 while the running moments
     # follow r_hat; a jump in either tells that the value targets moved (a refit, or r_hat
     # extrapolating on new states).
+    # reward_input_absmax: the largest |entry| of r_hat's observation input in the batch
+    # (standardised where normalize_inputs): how far the policy's states lie from those that
+    # fixed the standardisation.
     reward_metrics = {"policy_reward_std": jnp.std(reward),
-                      "policy_reward_absmax": jnp.max(jnp.abs(reward))}
+                      "policy_reward_absmax": jnp.max(jnp.abs(reward)),
+                      "reward_input_absmax": jnp.max(jnp.abs(seen.obs))}
     return state, data, {**policy_metrics, **reward_metrics, **episode_stats(data)}
 
   def finish(state: CycleState, cycle_metrics: dict, label_metrics: dict):

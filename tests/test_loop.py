@@ -64,6 +64,31 @@ def test_take_feature_norm_known_answer_then_frozen():
   np.testing.assert_allclose(again.std, norm.std)
 
 
+def test_reward_view_input_clip_known_answer():
+  """r_hat's input: standardised, clipped to +-input_clip, hidden entries zeroed after."""
+  from typing import NamedTuple
+
+  from infomax.loop import FeatureNorm, reward_view
+
+  class Batch(NamedTuple):  # the two fields of a Transition that reward_view reads
+    obs: jax.Array
+    action: jax.Array
+
+  norm = FeatureNorm(mean=jnp.array([2.0, 5.0, 0.0]), std=jnp.array([1.0, 1e-3, 1.0]),
+                     ready=jnp.ones((), bool))
+  obs = jnp.array([[[1.0, 5.001, 7.0]], [[3.0, 4.9, -0.5]]])  # [T = 2, B = 1, obs = 3]
+  data = Batch(obs=obs, action=jnp.ones((2, 1, 1)))
+  cfg = RewardConfig(normalize_inputs=True, input_clip=5.0, hidden_obs=(0,), use_action=False)
+  seen = jax.jit(lambda d, n: reward_view(d, n, cfg))(data, norm)
+  # (5.001 - 5) / 1e-3 = 1; (4.9 - 5) / 1e-3 = -100 -> -5; 7 -> 5; entry 0 hidden.
+  np.testing.assert_allclose(seen.obs, [[[0.0, 1.0, 5.0]], [[0.0, -5.0, -0.5]]], rtol=1e-3)
+  np.testing.assert_array_equal(seen.action, 0.0)
+  plain = reward_view(data, norm, dataclasses.replace(cfg, input_clip=None))
+  np.testing.assert_allclose(plain.obs[1, 0, 1], -100.0, rtol=1e-3)
+  with pytest.raises(ValueError, match="input_clip"):
+    RewardConfig(input_clip=5.0)                           # nothing standardised to clip
+
+
 def test_cycle_uses_exactly_its_budget_and_seeds_match():
   # Input standardisation on (RewardConfig.normalize_inputs), which the MJX presets use.
   cycle = _small_cycle(normalize_inputs=True)
