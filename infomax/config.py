@@ -256,7 +256,7 @@ class LoopConfig:
 # Reward models (infomax.reward)
 
 REWARD_MODELS = ("bnn", "mlp", "ensemble", "laplace")
-POLICY_REWARD_MODES = ("mean", "sample")
+POLICY_REWARD_MODES = ("mean", "sample", "lcb")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -321,7 +321,13 @@ class RewardConfig:
   reacher's arm to the target either (2026-12-13, ``experiments/README.md``)."""
   policy_reward: str = "sample"
   """Reward handed to RL: sample (one posterior sample per policy update, as the seed does;
-  a random member for the ensemble) or mean (the posterior-mean / ensemble-mean prediction)."""
+  a random member for the ensemble), mean (the posterior-mean / ensemble-mean prediction) or
+  lcb (a lower confidence bound: the mean minus ``pessimism`` times the spread of the
+  ``num_samples`` posterior samples, or of the ensemble's members, at each input, each sample
+  centred on its mean over the batch first, since preferences leave a sample's offset free).
+  lcb keeps the policy from states where r_hat only extrapolates."""
+  pessimism: float = 1.0
+  """lcb: k in mean - k std."""
   norm_decay: float = 0.99
   """Decay of the running mean/variance that normalise the policy reward (0: each batch's own
   statistics; 1: equal weight to every batch so far)."""
@@ -348,6 +354,7 @@ class RewardConfig:
     _check(self.kl_weight >= 0, "kl_weight", self.kl_weight, "a number >= 0")
     _check(self.policy_reward in POLICY_REWARD_MODES, "policy_reward", self.policy_reward,
            ", ".join(POLICY_REWARD_MODES))
+    _check(self.pessimism >= 0, "pessimism", self.pessimism, "a number >= 0")
     _check(0 <= self.norm_decay <= 1, "norm_decay", self.norm_decay, "0 <= value <= 1")
     _check(self.clip is None or self.clip > 0, "clip", self.clip, "None or a number > 0")
     _check(self.input_clip is None or self.input_clip > 0, "input_clip", self.input_clip,

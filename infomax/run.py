@@ -91,9 +91,9 @@ def build_parser() -> argparse.ArgumentParser:
     help="a labelling round every N cycles (default: the env preset's)")
   a("--schedule", default=None, choices=("constant", "anneal"),
     help="labels per round: constant, or anneal as Christiano et al. (default: the preset's)")
-  a("--policy-reward", default=None, choices=("mean", "sample"),
-    help="reward handed to the policy: posterior mean, or one posterior sample per update "
-         "(default: the preset's)")
+  a("--policy-reward", default=None, choices=("mean", "sample", "lcb"),
+    help="reward handed to the policy: posterior mean, one posterior sample per update, or "
+         "the mean minus reward.pessimism posterior std (default: the preset's)")
   a("--segment-length", type=_positive_int, default=None,
     help="steps per query segment, at most --unroll-length (default: the env preset's)")
   a("--candidates", type=_positive_int, default=None,

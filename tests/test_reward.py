@@ -349,6 +349,38 @@ def test_policy_reward_clip_bounds_the_normalised_reward_only():
     RewardConfig(clip=0.0)
 
 
+def test_policy_reward_lcb_known_answer_and_pessimism_zero_is_the_mean():
+  import types
+
+  # Two "posterior samples" over 3 inputs; the second is the first shifted by 10 with its last
+  # value 1 higher. Centred on their batch means: [-1, 0, 1] and [-4/3, -1/3, 5/3]; the std of
+  # two values is half their gap: [1/6, 1/6, 1/3], times k = 1.5: [1/4, 1/4, 1/2]. The offset of
+  # 10 is no uncertainty.
+  fake = types.SimpleNamespace(
+      predict=lambda params, x, key: jnp.array([[0.0, 1.0, 2.0], [10.0, 11.0, 13.0]]),
+      mean=lambda params, x: jnp.array([5.0, 6.0, 7.0]))
+  lcb = policy_reward.lower_confidence_bound(fake, None, jnp.zeros((3, 2)), KEY, 1.5)
+  np.testing.assert_allclose(lcb, [5.0 - 0.25, 6.0 - 0.25, 7.0 - 0.5], rtol=1e-6)
+
+  obs = jax.random.normal(KEY, (6, 4, 2)).at[5, 3].set(jnp.array([40.0, -30.0]))
+  action = jnp.zeros((6, 4, 2))
+  base = RewardConfig(policy_reward="mean", hidden=(8,), init_std=0.1)
+  model = make_reward_model(base, 4)
+  params = model.init(KEY).params
+  x = networks.reward_inputs(obs, action)
+  zero = policy_reward.lower_confidence_bound(model, params, x, KEY, 0.0)
+  np.testing.assert_allclose(zero, model.mean(params, x), rtol=1e-6)
+  # The far-out input is where the posterior samples spread most, so it loses the most.
+  drop = model.mean(params, x) - policy_reward.lower_confidence_bound(model, params, x, KEY, 1.0)
+  assert float(drop.min()) >= 0.0 and int(jnp.argmax(drop.reshape(-1))) == 5 * 4 + 3
+  lcb_cfg = dataclasses.replace(base, policy_reward="lcb", pessimism=1.0)
+  pr = policy_reward.make_policy_reward(model, lcb_cfg)
+  r, _ = jax.jit(pr.reward)(params, pr.init(), obs, action, KEY)
+  assert r.shape == (6, 4) and bool(jnp.isfinite(r).all())
+  with pytest.raises(ValueError, match="pessimism=-1.0 is invalid"):
+    RewardConfig(pessimism=-1.0)
+
+
 def test_config_validation_names_field_and_allowed():
   with pytest.raises(ValueError, match="model='gp'.*bnn, mlp, ensemble"):
     RewardConfig(model="gp")

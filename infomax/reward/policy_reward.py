@@ -15,9 +15,15 @@ floor makes the first batches an exact pooled average (the first batch uses its 
 ``decay = 1`` keeps that equal weighting forever (cumulative statistics), smaller values forget
 old models' rewards within about 1 / (1 - decay) updates.
 
-The reward is either the posterior-mean prediction or one posterior sample per policy update
-(the seed's Algorithm 1, line 3: TRPO on r_hat_theta with theta ~ q); ``RewardConfig.policy_reward``
-chooses. Inputs are (``Transition.obs``, ``Transition.action``): the observation the action was
+The reward is the posterior-mean prediction, one posterior sample per policy update (the seed's
+Algorithm 1, line 3: TRPO on r_hat_theta with theta ~ q), or a lower confidence bound
+
+    r_lcb(x) = r_hat(x; mean) - k std_s[ r_s(x) - mean_x' r_s(x') ],
+
+over S posterior samples (or the ensemble's members) r_s, each centred on its mean over the
+batch (a preference model leaves each sample's additive offset free, and the offsets' spread is
+no uncertainty about which states are better); ``RewardConfig.policy_reward`` chooses, and
+``RewardConfig.pessimism`` is k. Inputs are (``Transition.obs``, ``Transition.action``): the observation the action was
 taken in and the action, the same features the labelled segments must carry.
 """
 
@@ -66,8 +72,9 @@ class PolicyReward(NamedTuple):
   Attributes:
     init: ``init() -> RewardNormalizer``.
     reward: ``reward(params, normalizer, obs [..., obs_dim], action [..., act_dim], key)
-      -> (reward [...], normalizer)``: the raw reward (posterior mean, or one posterior sample
-      drawn from ``key`` and shared by the whole batch), merged into the running moments, then
+      -> (reward [...], normalizer)``: the raw reward (posterior mean, one posterior sample
+      drawn from ``key`` and shared by the whole batch, or the lower confidence bound from
+      samples drawn from ``key``), merged into the running moments, then
       normalised with the updated moments (and clipped, with ``RewardConfig.clip``). Call it
       once per policy update on the update's whole [T, B] batch, with a fresh key.
   """
@@ -75,6 +82,16 @@ class PolicyReward(NamedTuple):
   init: Callable[[], RewardNormalizer]
   reward: Callable[[Any, RewardNormalizer, jax.Array, jax.Array, PRNGKey],
                    tuple[jax.Array, RewardNormalizer]]
+
+
+def lower_confidence_bound(model: RewardModel, params, x: jax.Array, key: PRNGKey,
+                           pessimism: float) -> jax.Array:
+  """r_hat(x; mean) - pessimism * std over samples of the batch-centred samples (module
+  docstring). ``x`` [..., D]; returns [...]."""
+  samples = model.predict(params, x, key)                           # [S, ...]
+  axes = tuple(range(1, samples.ndim))
+  centred = samples - jnp.mean(samples, axis=axes, keepdims=True)
+  return model.mean(params, x) - pessimism * jnp.std(centred, axis=0)
 
 
 def make_policy_reward(model: RewardModel, cfg: RewardConfig) -> PolicyReward:
@@ -85,6 +102,8 @@ def make_policy_reward(model: RewardModel, cfg: RewardConfig) -> PolicyReward:
     x = reward_inputs(obs, action)
     if cfg.policy_reward == "mean":
       raw = model.mean(params, x)
+    elif cfg.policy_reward == "lcb":
+      raw = lower_confidence_bound(model, params, x, key, cfg.pessimism)
     else:
       raw = model.sample(params, x, key)
     normalizer = update_normalizer(normalizer, raw, cfg.norm_decay)
