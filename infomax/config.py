@@ -47,7 +47,8 @@ class NetworkConfig:
   clips at 10). On reacher at 5, the refresh of the statistics moved the policy by at most
   0.056 nats an update (``normalizer_kl``; 20-180 in a run-away without it), and PPO's approx
   KL stayed at most 8.4 against 51 (CPU, 4 seeds, 2026-12-22, benchmarks/README.md, end to
-  end). None: no clipping, as Brax's PPO."""
+  end); at the GPU sizes (seeds 0-2) at most 0.05 against 451, and every seed reached the
+  target. The reacher preset sets 5. None: no clipping, as Brax's PPO."""
   min_std: float = BRAX_MIN_STD
   """tanh_normal only: the pre-tanh Gaussian's std is softplus(raw) + min_std (Brax's default,
   1e-3). A larger floor keeps the policy's log-probabilities from becoming so sharp that one PPO
@@ -310,8 +311,10 @@ class RewardConfig:
   """With ``normalize_inputs``: clip r_hat's standardised observation input to
   [-input_clip, input_clip], so that on states far outside the first rollout's (whose statistics
   standardise it) r_hat cannot extrapolate without bound. The same clip applies to the labelled
-  segments, the candidates and the policy reward, so every prediction sees one function. None:
-  no clipping."""
+  segments, the candidates and the policy reward, so every prediction sees one function. On
+  reacher at 5 it did not stop PPO's run-aways (CPU, seed 3, 2026-12-22: the policy reward was
+  still 11-24 std out at the clipped states; benchmarks/README.md, end to end). None: no
+  clipping."""
   hidden_obs: tuple[int, ...] = ()
   """Observation entries r_hat does not see (zeroed in its input, after ``normalize_inputs``),
   e.g. parts of the state that the agent cannot change. Reacher's observation holds the target's
@@ -325,7 +328,9 @@ class RewardConfig:
   lcb (a lower confidence bound: the mean minus ``pessimism`` times the spread of the
   ``num_samples`` posterior samples, or of the ensemble's members, at each input, each sample
   centred on its mean over the batch first, since preferences leave a sample's offset free).
-  lcb keeps the policy from states where r_hat only extrapolates."""
+  lcb keeps the policy from states where r_hat only extrapolates. On reacher with k = 2 no
+  update's approx KL passed 0.67 on 4 CPU seeds (eval -59.8, as the preset's), but seed 3 run
+  alone still ran away twice (2026-12-22, benchmarks/README.md, end to end)."""
   pessimism: float = 1.0
   """lcb: k in mean - k std."""
   norm_decay: float = 0.99

@@ -132,9 +132,10 @@ _PRESETS = {
         # one update's approx KL reached 1e2-1e4 and the return collapsed (true reward, 256 envs,
         # 100 cycles: training return -19.6 at cycle 40, -108 at 100, greedy eval -109.3); with
         # 0.05 the same run ended at a greedy eval of -10.3 (2026-12-12, CPU; benchmarks/README.md).
+        # obs_clip 5: see the accelerator sizes below.
         ppo=PPOConfig(learning_rate=3e-4, entropy_cost=1e-3, discounting=0.95,
                       reward_scaling=5.0, num_minibatches=32, num_updates_per_batch=8,
-                      network=NetworkConfig(min_std=0.05)),
+                      network=NetworkConfig(min_std=0.05, obs_clip=5.0)),
         trpo=TRPOConfig(max_kl=0.01, discounting=0.95, reward_scaling=5.0),
         # Exploration candidates (half the batch branches off with small random actions on each
         # labelling round) and standardised r_hat inputs. Without them the policy parked the arm
@@ -162,10 +163,14 @@ _PRESETS = {
         # 0-2 at these sizes each lost one seed of three too (target_kl: a run-away with the
         # policy stopped; staggered starts: two seeds ended higher than any here, -61.5 and
         # -60.7, one reward model failed), and on the CPU (4 seeds) neither ended higher
-        # (2026-12-22, benchmarks/README.md, end to end). Nor is algo.network.obs_clip: on the
-        # CPU (4 seeds) clipped observations kept the run-aways short (approx KL at most 8.4
-        # against 51) without a higher final return (-72.6 against -66.3; eval -58.3 against
-        # -59.8); not yet run at these sizes (2026-12-22).
+        # (2026-12-22, benchmarks/README.md, end to end). The policy's normalised observations
+        # are clipped at 5 (obs_clip above, since 2026-12-22): on seeds 0-2 at these sizes (one
+        # H100) every seed passed the target at cycles 100-110, no update's approx KL exceeded
+        # 0.05 (the unclipped seeds 1-2 reached 451 and 43), and the runs ended at -70.9, -62.8
+        # and -56.9 (eval -49.1, -51.0, -47.4) against -69.2, -349.7 and -66.5 (eval -64.1,
+        # -241.1, -47.8). In a run-away the arm spins at full torque: r_hat's standardised joint
+        # velocities reach 13-15 (2.4 otherwise), and the unclipped observation normaliser
+        # follows those states (CPU, 2026-12-22).
         accelerator_num_envs=2048, accelerator_cycles=150,
     ),
     "hopper": Preset(
