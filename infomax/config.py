@@ -328,9 +328,9 @@ class RewardConfig:
   lcb (a lower confidence bound: the mean minus ``pessimism`` times the spread of the
   ``num_samples`` posterior samples, or of the ensemble's members, at each input, each sample
   centred on its mean over the batch first, since preferences leave a sample's offset free).
-  lcb keeps the policy from states where r_hat only extrapolates. On reacher with k = 2 no
-  update's approx KL passed 0.67 on 4 CPU seeds (eval -59.8, as the preset's), but seed 3 run
-  alone still ran away twice (2026-12-22, benchmarks/README.md, end to end)."""
+  lcb is meant to keep the policy from states where r_hat only extrapolates. On reacher with
+  k = 2 no update's approx KL passed 0.67 on 4 CPU seeds (eval -59.8, as the preset's), but
+  seed 3 run alone still ran away twice (2026-12-22, benchmarks/README.md, end to end)."""
   pessimism: float = 1.0
   """lcb: k in mean - k std."""
   norm_decay: float = 0.99

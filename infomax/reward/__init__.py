@@ -24,7 +24,8 @@ from infomax.reward.model import RewardModel, make_reward_model
 from infomax.reward.networks import (Dense, Params, apply_mlp, hidden_features, init_mlp,
                                      reward_inputs)
 from infomax.reward.policy_reward import (PolicyReward, RewardNormalizer, init_normalizer,
-                                          make_policy_reward, normalize, update_normalizer)
+                                          lower_confidence_bound, make_policy_reward, normalize,
+                                          update_normalizer)
 from infomax.reward.preference import (ANSWER_CANT_TELL, ANSWER_LEFT, ANSWER_RIGHT, ANSWER_TIE,
                                        LEFT, RIGHT, TIE, answer_to_label,
                                        preference_log_likelihood, preference_log_probs,
@@ -37,7 +38,8 @@ __all__ = [
     "RewardModel", "RewardNormalizer", "RewardState", "TIE", "add", "answer_to_label", "apply_mlp",
     "bnn_predict", "bootstrap_weights", "elbo_loss", "gaussian_kl", "hidden_features",
     "init_buffer", "init_ensemble", "init_mean_field", "init_mlp", "init_normalizer", "kl_between",
-    "kl_to_prior", "make_policy_reward", "make_reward_model", "map_loss", "mean_reward",
+    "kl_to_prior", "lower_confidence_bound", "make_policy_reward", "make_reward_model",
+    "map_loss", "mean_reward",
     "mle_loss", "normalize", "num_labels", "posterior_scale", "posterior_std", "predict_members",
     "preference_log_likelihood", "preference_log_probs", "preference_loss",
     "preference_probability", "reward_inputs", "sample_batch", "segment_return",

@@ -23,8 +23,9 @@ Algorithm 1, line 3: TRPO on r_hat_theta with theta ~ q), or a lower confidence 
 over S posterior samples (or the ensemble's members) r_s, each centred on its mean over the
 batch (a preference model leaves each sample's additive offset free, and the offsets' spread is
 no uncertainty about which states are better); ``RewardConfig.policy_reward`` chooses, and
-``RewardConfig.pessimism`` is k. Inputs are (``Transition.obs``, ``Transition.action``): the observation the action was
-taken in and the action, the same features the labelled segments must carry.
+``RewardConfig.pessimism`` is k. Inputs are (``Transition.obs``, ``Transition.action``): the
+observation the action was taken in and the action, the same features the labelled segments
+must carry.
 """
 
 from __future__ import annotations
