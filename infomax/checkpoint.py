@@ -33,14 +33,13 @@ def _manager(directory: str, max_to_keep: int = 2) -> ocp.CheckpointManager:
 def _check_fits(directory: str, step: int, stored: Any, abstract_tree: Any) -> None:
   """Raises ValueError naming the first array where checkpoint ``step`` (its metadata
   ``stored``: flat index -> shape, dtype) and ``abstract_tree`` differ."""
-  wanted = {str(i): (path, leaf) for i, (path, leaf)
-            in enumerate(jax.tree_util.tree_flatten_with_path(abstract_tree)[0])
-            if np.size(leaf) > 0}
+  wanted = _nonempty(abstract_tree)
+  paths = [path for path, _ in jax.tree_util.tree_flatten_with_path(abstract_tree)[0]]
   where = f"checkpoint {step} in {directory!r}"
   hint = ("it was written by another version of infomax or another configuration; start a "
           "new run with --out, or resume with the version that wrote it")
-  for key, (path, leaf) in wanted.items():
-    name = jax.tree_util.keystr(path)
+  for key, leaf in wanted.items():
+    name = jax.tree_util.keystr(paths[int(key)])
     if key not in stored:
       raise ValueError(f"{where} holds {len(stored)} arrays, this run's state {len(wanted)}; "
                        f"it has nothing for {name} {tuple(leaf.shape)}: {hint}")
