@@ -57,6 +57,7 @@ def versions() -> dict[str, str]:
   import importlib.metadata as md
 
   out = {"python": sys.version.split()[0], "device": str(jax.devices()[0]),
+         "device_kind": jax.devices()[0].device_kind,
          "platform": jax.devices()[0].platform, "device_count": jax.device_count()}
   for name in ("jax", "jaxlib", "brax", "mujoco", "mujoco-mjx", "flax", "optax"):
     try:

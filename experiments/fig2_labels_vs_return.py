@@ -190,8 +190,12 @@ def table_markdown(results: dict) -> str:
   for env, env_res in results["envs"].items():
     s = env_summary(env_res)
     if s["r_ppo"] is not None:
-      n_ppo = len(env_res["ppo"]["returns"])
-      lines.append(f"| {env} | true-reward PPO | {n_ppo} | - | {s['r_ppo']:.2f} | 1 | - | - |")
+      ppo = env_res["ppo"]
+      n_ppo = len(ppo["returns"])
+      name = "true-reward PPO"
+      if not ppo.get("complete", True):
+        name += f" (cut short at cycle {ppo['cycles'][-1]} of {ppo['config']['cycles']})"
+      lines.append(f"| {env} | {name} | {n_ppo} | - | {s['r_ppo']:.2f} | 1 | - | - |")
     for name, row in s["schemes"].items():
       seeds = len(env_res["schemes"][name]["returns"])
       name = name if env_res["schemes"][name].get("complete", True) else f"{name} (cut short)"
