@@ -23,7 +23,7 @@ import numpy as np
 from infomax.config import override
 from infomax.envs import make_env, point_nav
 from infomax.labelers import teacher_preset
-from infomax.loop import labels_per_round, make_cycle
+from infomax.loop import as_random_scheme, labels_per_round, make_cycle
 from infomax.presets import preset
 from infomax.rl import evaluate, make_optimizer, make_trainer
 
@@ -211,8 +211,12 @@ def _evaluator(built: Built, eval_envs: int):
 
 
 def run_curve(built: Built, seed: int, seeds: int, eval_envs: int, label: str = "",
-              snapshot=None, partial=None) -> dict:
+              snapshot=None, partial=None, random_twin: bool = False) -> dict:
   """Runs ``built.program`` for S seeds in chunks and evaluates the policy between chunks.
+
+  With ``random_twin`` the program runs 2S seeds: the S seeds, then the same S seeds (same keys)
+  set to ask random pairs in every round (``infomax.as_random_scheme``), the random scheme's
+  run paired by seed, in the same compiled program; ``split_twin`` parts the result.
 
   Args:
     built: the run.
@@ -230,8 +234,14 @@ def run_curve(built: Built, seed: int, seeds: int, eval_envs: int, label: str = 
     mode, mean over ``eval_envs`` episodes), per-chunk training diagnostics and timings.
   """
   k_init, k_train, k_eval = seed_keys(seed, seeds)
+  if random_twin:
+    k_init, k_train, k_eval = (jnp.concatenate([k, k]) for k in (k_init, k_train, k_eval))
   t0 = time.perf_counter()
   state = jax.jit(jax.vmap(built.program.init))(k_init)
+  if random_twin:
+    twin = jnp.arange(2 * seeds) >= seeds
+    state = state._replace(random_rounds=jnp.where(
+        twin, as_random_scheme(state).random_rounds, state.random_rounds))
   run = jax.jit(built.program.run_seeds)
   ev = make_evaluator(built, eval_envs)
   is_loop = hasattr(state, "queries")
@@ -264,6 +274,25 @@ def run_curve(built: Built, seed: int, seeds: int, eval_envs: int, label: str = 
       partial(_result(built, cycles, queries, returns, train_ret, acc, corr, is_loop, t0,
                       compile_s, complete=False))
   return _result(built, cycles, queries, returns, train_ret, acc, corr, is_loop, t0, compile_s)
+
+
+# Per-seed fields of a run's result: ``returns`` is [S][C+1]; the others are [C][S].
+SEED_AXIS0 = ("returns",)
+SEED_AXIS1 = ("train_episode_return", "heldout_accuracy", "return_correlation")
+
+
+def split_twin(result: dict) -> tuple[dict, dict]:
+  """A ``run_curve(..., random_twin=True)`` result of 2S seeds as (the scheme's S seeds, the
+  random twins' S seeds); the fields that are not per seed go to both."""
+  half = len(result["returns"]) // 2
+  parts = ({**result}, {**result})
+  for part, sl in zip(parts, (slice(0, half), slice(half, None))):
+    for key in SEED_AXIS0:
+      part[key] = result[key][sl]
+    for key in SEED_AXIS1:
+      if key in result:
+        part[key] = [row[sl] for row in result[key]]
+  return parts
 
 
 def _result(built, cycles, queries, returns, train_ret, acc, corr, is_loop, t0, compile_s,

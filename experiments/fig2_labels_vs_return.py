@@ -22,6 +22,7 @@ normalised return reaches that fraction.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import signal
@@ -85,6 +86,12 @@ def build_parser() -> argparse.ArgumentParser:
     help="runs at once, each (env, scheme) and each env's PPO in its own process (a GPU host: "
          "compilation is per program and single-threaded, so N compile at once; default: "
          "%(default)s, one process, in order)")
+  a("--with-random", action="store_true",
+    help="run random querying inside the scheme's program: its seeds again, asking random "
+         "pairs every round (infomax.as_random_scheme), stored as random (random@TAG), paired "
+         "by seed. One program instead of two: on a GPU, where these small runs are "
+         "latency-bound, about the time of one run. Needs one scheme other than random and "
+         "ensemble in --schemes")
   a("--tag", default=None,
     help="store the runs as SCHEME@TAG (a variant, e.g. with --query overrides, drawn dashed)")
   a("--out", default="experiments/results/fig2", help="output folder (default: %(default)s)")
@@ -270,9 +277,7 @@ def write_outputs(results: dict, out: str) -> None:
 # ---------------------------------------------------------------------------------------------
 
 
-# Per-seed fields of a run: ``returns`` is [S][C+1]; the others are [C][S].
-_SEED_AXIS0 = ("returns",)
-_SEED_AXIS1 = ("train_episode_return", "heldout_accuracy", "return_correlation")
+_SEED_AXIS0, _SEED_AXIS1 = common.SEED_AXIS0, common.SEED_AXIS1
 
 
 def _first_seeds(run: dict) -> list[tuple[int, int]]:
@@ -357,7 +362,8 @@ def run_jobs(args, results: dict, path: str) -> None:
   for env in sorted(args.envs, key=lambda e: e == "point_nav"):
     if not args.no_ppo:
       jobs.append((env, "ppo", ["--ppo-only"]))
-    jobs += [(env, scheme, ["--schemes", scheme, "--no-ppo"]) for scheme in args.schemes]
+    twin = ["--with-random"] if args.with_random else []
+    jobs += [(env, scheme, ["--schemes", scheme, "--no-ppo", *twin]) for scheme in args.schemes]
   child_env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")
   pending, running = list(jobs), []
 
@@ -423,6 +429,10 @@ def main(argv=None) -> int:
         common.log(f"wrote {png}")
     print(table_markdown(results))
     return 0
+  if args.with_random and not args.ppo_only and (
+      len(args.schemes) != 1 or args.schemes[0] in ("random", "ensemble")):
+    raise SystemExit(f"--with-random: --schemes {' '.join(args.schemes)} is invalid; allowed: "
+                     "one scheme other than random and ensemble (random runs in its program)")
   results["versions"] = common.versions()
   results.setdefault("commands", []).append(common.command_line())
   if args.jobs > 1:
@@ -451,7 +461,16 @@ def main(argv=None) -> int:
       common.log(f"{env} {name}: {built.cycles} cycles x {built.steps_per_cycle} env steps, "
                  f"{0 if true_reward else built.loop.label_budget} labels, {args.seeds} seeds, "
                  f"chunks of {built.chunk}")
-      def store(res, name=name, true_reward=true_reward, env_res=env_res, record=record):
+      twin = args.with_random and not true_reward
+      twin_name = f"random@{args.tag}" if args.tag else "random"
+      twin_record = {**record, "query": dataclasses.asdict(built.query.warmup()),
+                     "program": f"{name}'s, with infomax.as_random_scheme"}
+
+      def store(res, name=name, true_reward=true_reward, env_res=env_res, record=record,
+                twin=twin, twin_name=twin_name, twin_record=twin_record):
+        if twin:
+          res, twin_res = common.split_twin(res)
+          env_res["schemes"][twin_name] = {**twin_res, "config": twin_record, "seed": args.seed}
         res.update(config=record, seed=args.seed)
         if true_reward:
           env_res["ppo"] = res
@@ -459,8 +478,9 @@ def main(argv=None) -> int:
           env_res["schemes"][name] = res
         common.save_json(path, results)
 
-      res = common.run_curve(built, args.seed, args.seeds, args.eval_envs, f"{env} {name}",
-                             partial=store)
+      res = common.run_curve(built, args.seed, args.seeds, args.eval_envs,
+                             f"{env} {name}" + (f" + {twin_name}" if twin else ""),
+                             partial=store, random_twin=twin)
       store(res)
       common.log(f"{env} {name}: {res['wall_s']}s (first chunk incl. compile "
                  f"{res['first_chunk_s']}s), saved {path}")

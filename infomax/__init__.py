@@ -43,6 +43,9 @@ The cycle (``infomax.loop``)
   -> Cycle(init, step, run, run_seeds)``: rollout, policy update on r_hat, query, label, reward
   fit, as one pure function. ``explore_branch(env, act, LoopConfig, env_state, data[T, B], key)
   -> data[T, B + E]``: the candidates' exploration branch appended to a rollout.
+  ``as_random_scheme(state) -> state``: that seed asks uniformly random pairs in every round
+  (the random scheme's queries, same keys) inside the configured scheme's program, so
+  ``run_seeds`` runs a scheme and its random baseline, paired by seed, as one program.
 
 Several devices and hosts (``infomax.sharding``)
   ``shard(cycle_or_trainer, make_mesh(num_devices, seed_devices)) -> ShardedProgram``: the same
@@ -54,7 +57,8 @@ from infomax.config import (LoopConfig, NetworkConfig, PPOConfig, QueryConfig, R
                             RLConfig, TRPOConfig)
 from infomax.envs import ENV_NAMES, Env, make_env, reset_envs
 from infomax.labelers import TeacherConfig, label, teacher_preset
-from infomax.loop import Cycle, CycleState, explore_branch, labels_per_round, make_cycle
+from infomax.loop import (Cycle, CycleState, as_random_scheme, explore_branch, labels_per_round,
+                          make_cycle)
 from infomax.policy import PolicyOptimizer, PolicyState, make_ppo, make_trpo
 from infomax.presets import Preset, preset
 from infomax.query import QuerySelector, make_query_selector
@@ -67,8 +71,8 @@ __all__ = [
     "Cycle", "CycleState", "ENV_NAMES", "Env", "LabelBuffer", "LastLayer", "LoopConfig",
     "MeanField", "NetworkConfig", "PPOConfig", "PolicyOptimizer", "PolicyState", "Preset",
     "QueryConfig", "QuerySelector", "RLConfig", "RLState", "RewardConfig", "RewardModel",
-    "TRPOConfig", "TeacherConfig", "Trainer", "Transition", "collect", "episode_stats",
-    "evaluate", "explore_branch", "label", "labels_per_round", "make_cycle", "make_env",
-    "make_optimizer", "make_ppo", "make_query_selector", "make_reward_model", "make_trainer",
-    "make_trpo", "preset", "reset_envs", "teacher_preset",
+    "TRPOConfig", "TeacherConfig", "Trainer", "Transition", "as_random_scheme", "collect",
+    "episode_stats", "evaluate", "explore_branch", "label", "labels_per_round", "make_cycle",
+    "make_env", "make_optimizer", "make_ppo", "make_query_selector", "make_reward_model",
+    "make_trainer", "make_trpo", "preset", "reset_envs", "teacher_preset",
 ]

@@ -95,6 +95,11 @@ class CycleState(NamedTuple):
     cycle: cycles done, int32 scalar.
     queries: queries sent to the teacher so far, int32 scalar.
     skipped: "can't tell" answers so far (sent, not kept), int32 scalar.
+    random_rounds: labelling rounds, from the first, that ask uniformly random pairs instead of
+      the query scheme, int32 scalar: ``QueryConfig.random_rounds`` at ``init``. Per seed, it
+      lets one vmapped program hold the scheme's seeds and random querying's
+      (``as_random_scheme``): a seed whose value is at least the number of rounds asks what the
+      random scheme asks, with the same keys.
   """
 
   policy: PolicyState
@@ -107,6 +112,7 @@ class CycleState(NamedTuple):
   cycle: jax.Array
   queries: jax.Array
   skipped: jax.Array
+  random_rounds: jax.Array
 
 
 class LabelRequest(NamedTuple):
@@ -266,6 +272,18 @@ def explore_branch(env: Env, act: ActFn, loop: LoopConfig, env_state: State, dat
   return jax.tree.map(lambda a, b: jnp.concatenate([a, b.astype(a.dtype)], axis=1), data, extra)
 
 
+def as_random_scheme(state: CycleState) -> CycleState:
+  """``state`` set to ask uniformly random pairs in every labelling round.
+
+  The run is then the random scheme's (the same queries, from the same keys, as a cycle built
+  with ``QueryConfig(scheme="random")``) while its program stays the configured scheme's, so
+  vmapped seeds of both share one compiled program (``Cycle.run_seeds``): a paired comparison
+  at the cost of one run where the device is latency-bound. Works on one state or a batch.
+  """
+  big = jnp.iinfo(jnp.int32).max
+  return state._replace(random_rounds=jnp.full_like(state.random_rounds, big))
+
+
 def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopConfig,
                reward_cfg: RewardConfig, query_cfg: QueryConfig,
                teacher: TeacherConfig = TeacherConfig()) -> Cycle:
@@ -316,9 +334,9 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
   policy_reward: PolicyReward = make_policy_reward(reward_model, reward_cfg)
 
   selector = make_query_selector(query_cfg, reward_cfg)
-  # The first ``random_rounds`` rounds ask uniformly random pairs (QueryConfig.random_rounds).
-  warmup = (make_query_selector(query_cfg.warmup(), reward_cfg)
-            if query_cfg.random_rounds else None)
+  # The first ``state.random_rounds`` rounds ask uniformly random pairs
+  # (QueryConfig.random_rounds; per seed, ``as_random_scheme``).
+  warmup = make_query_selector(query_cfg.warmup(), reward_cfg)
   schedule = jnp.asarray(per_round, jnp.int32)
   top_t = query_cfg.top_t
 
@@ -333,7 +351,8 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
         labels=init_buffer(max(loop.label_budget, top_t), query_cfg.segment_length, feature_size),
         env=reset_envs(env, rl.num_envs, k_env, rl.stagger_episodes),
         cycle=jnp.zeros((), jnp.int32), queries=jnp.zeros((), jnp.int32),
-        skipped=jnp.zeros((), jnp.int32))
+        skipped=jnp.zeros((), jnp.int32),
+        random_rounds=jnp.asarray(query_cfg.random_rounds, jnp.int32))
 
   def explore(state: CycleState, data: Transition, key: PRNGKey) -> Transition:
     return explore_branch(env, lambda o, k: optimizer.act(state.policy, o, k), loop, state.env,
@@ -345,12 +364,11 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
     if explore_envs:
       data = explore(state, data, jax.random.fold_in(keys.propose, 1))
     candidates = selector.propose(reward_view(data, state.feature_norm, reward_cfg), keys.propose)
-    if warmup is None:
-      query = selector.select(state.reward.params, state.label_model, candidates, keys.select)
-    else:
-      query = jax.lax.cond(cycle // loop.label_every < query_cfg.random_rounds, warmup.select,
-                           selector.select, state.reward.params, state.label_model, candidates,
-                           keys.select)
+    # Under run_seeds' vmap a per-seed random_rounds makes this a select: both rules are
+    # scored every round (random's scores are one uniform draw).
+    query = jax.lax.cond(cycle // loop.label_every < state.random_rounds, warmup.select,
+                         selector.select, state.reward.params, state.label_model, candidates,
+                         keys.select)
     asked = query.valid & (jnp.arange(top_t) < n)
     seg = candidates.segments
     seg_pred = reward_model.mean(state.reward.params, seg.features).sum(-1)

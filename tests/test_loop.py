@@ -242,6 +242,31 @@ def test_random_rounds_ask_random_pairs_then_the_scheme():
   assert not np.array_equal(warm[0][:4], ig[0][:4])
 
 
+def test_as_random_scheme_runs_random_querying_inside_the_schemes_program():
+  # Two seeds of one infogain program, the second set by as_random_scheme, both from the same
+  # key: the second asks what a random-scheme cycle asks from that key (same labels over two
+  # rounds, so the same policy and reward in between), the first asks other pairs.
+  from infomax import as_random_scheme
+
+  def run(cycle, states):
+    keys = jnp.stack([jax.random.split(jax.random.PRNGKey(1), 4)] * states.cycle.shape[0])
+    final, _ = jax.jit(cycle.run_seeds)(states, keys)
+    assert (np.asarray(final.labels.count) == 8).all()
+    return np.asarray(final.labels.seg1[:, :8]), np.asarray(final.labels.seg2[:, :8])
+
+  ig = _small_cycle(num_cycles=4, budget=8, scheme="infogain")
+  start = jax.vmap(ig.init)(jnp.stack([jax.random.PRNGKey(0)] * 2))
+  assert np.asarray(start.random_rounds).tolist() == [0, 0]
+  start = start._replace(random_rounds=start.random_rounds.at[1].set(
+      as_random_scheme(ig.init(jax.random.PRNGKey(0))).random_rounds))
+  mixed = run(ig, start)
+  rand = _small_cycle(num_cycles=4, budget=8, scheme="random")
+  alone = run(rand, jax.vmap(rand.init)(jnp.stack([jax.random.PRNGKey(0)])))
+  for a, b in zip(mixed, alone):
+    np.testing.assert_allclose(a[1], b[0], rtol=1e-5, atol=1e-6)
+  assert not np.allclose(mixed[0][0, :4], mixed[0][1, :4])   # round 0: same candidates
+
+
 def test_inconsistent_config_names_the_value():
   with pytest.raises(ValueError, match="top_t"):
     _small_cycle(budget=40, top_t=3)

@@ -75,3 +75,17 @@ def test_recorded_commands_keep_no_machine_paths():
   line = command_line(["/home/me/infomax/experiments/offline_active.py", "--out", "/scratch/x/o",
                        "--schemes", "infogain:power_beta=1", "runs/rel"])
   assert line == "offline_active.py --out o --schemes infogain:power_beta=1 runs/rel"
+
+
+def test_split_twin_parts_a_random_twin_run_by_seed():
+  # run_curve(..., random_twin=True) returns 2S seeds: returns [2S][C+1], chunk fields [C][2S].
+  from common import split_twin
+
+  res = {"returns": [[0, 1], [0, 2], [0, 3], [0, 4]], "train_episode_return": [[1, 2, 3, 4]],
+         "heldout_accuracy": [[0.5, 0.6, 0.7, 0.8]], "labels": [0, 8], "wall_s": 3.0}
+  scheme, twin = split_twin(res)
+  assert scheme["returns"] == [[0, 1], [0, 2]] and twin["returns"] == [[0, 3], [0, 4]]
+  assert scheme["train_episode_return"] == [[1, 2]] and twin["train_episode_return"] == [[3, 4]]
+  assert scheme["heldout_accuracy"] == [[0.5, 0.6]] and twin["heldout_accuracy"] == [[0.7, 0.8]]
+  assert scheme["labels"] == twin["labels"] == [0, 8] and "return_correlation" not in twin
+  assert res["returns"] == [[0, 1], [0, 2], [0, 3], [0, 4]]          # the input is unchanged
