@@ -172,7 +172,8 @@ class Cycle(NamedTuple):
       here the cycle counter stays unbatched.
     ask: ``ask(state, key) -> (state, LabelRequest)``: a labelling cycle (``state.cycle %
       label_every == 0``) up to the chosen pairs, for a teacher outside the compiled program.
-      ``key`` is the cycle's key, as ``step`` would take it. Contains no ``cond``: vmap it.
+      ``key`` is the cycle's key, as ``step`` would take it. Vmap it: its one ``cond`` (random
+      rounds or the scheme) becomes a select, the labelling schedule's is not in it.
     answer: ``answer(state, request, answers[t], key) -> (state, metrics)``: the rest of that
       cycle with the answers (``ANSWER_*`` codes; entries not ``asked`` are ignored) and the
       same ``key``.
