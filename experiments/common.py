@@ -374,6 +374,27 @@ def tagged_random(name: str, names) -> str | None:
   return None
 
 
+def goal_pairs(runs: dict) -> list[tuple[str, str]]:
+  """(information-gain run, its random baseline) pairs of the goal checks.
+
+  Every infogain run (tagged variants included) against plain random; and a tagged infogain or
+  BALD run, e.g. ``bald@ens`` (BALD over the ensemble's members, the exact expected information
+  gain of that particle posterior), against random with the same tag where there is one, so that
+  both use the same reward model. A tag ``MODEL+VARIANT`` (``bald@ens+div``: a query-side
+  variant on that model) is compared against ``random@MODEL``, or against the longest prefix of
+  the tag that random has (``epig@ens+pow+rr3`` against ``random@ens+pow`` where that exists).
+  """
+  pairs = []
+  for name in runs:
+    base = name.partition("@")[0]
+    same = tagged_random(name, runs)
+    if base in ("infogain", "bald", "epig") and same:
+      pairs.append((name, same))
+    elif base in ("infogain", "epig") and "random" in runs:
+      pairs.append((name, "random"))
+  return pairs
+
+
 def labels_to_reach(labels: np.ndarray, curve: np.ndarray, target: float) -> int | None:
   """The first checkpoint's label count at which ``curve`` >= ``target``; None if never."""
   hit = np.nonzero(np.asarray(curve) >= target)[0]

@@ -117,27 +117,6 @@ def _fmt(v):
   return "-" if v is None else f"{v}"
 
 
-def _goal_pairs(runs: dict) -> list[tuple[str, str]]:
-  """(information-gain run, its random baseline) pairs of the goal checks.
-
-  Every infogain run (tagged variants included) against plain random; and a tagged infogain or
-  BALD run, e.g. ``bald@ens`` (BALD over the ensemble's members, the exact expected information
-  gain of that particle posterior), against random with the same tag where there is one, so that
-  both use the same reward model. A tag ``MODEL+VARIANT`` (``bald@ens+div``: a query-side
-  variant on that model) is compared against ``random@MODEL``, or against the longest prefix of
-  the tag that random has (``epig@ens+pow+rr3`` against ``random@ens+pow`` where that exists).
-  """
-  pairs = []
-  for name in runs:
-    base = name.partition("@")[0]
-    same = common.tagged_random(name, runs)
-    if base in ("infogain", "bald", "epig") and same:
-      pairs.append((name, same))
-    elif base in ("infogain", "epig") and "random" in runs:
-      pairs.append((name, "random"))
-  return pairs
-
-
 def env_summary(env_res: dict) -> dict:
   """Normalisation, labels to 50/90 %, and the goal checks of one env's results."""
   runs = env_res.get("schemes", {})
@@ -159,7 +138,7 @@ def env_summary(env_res: dict) -> dict:
       row["labels_90"] = common.labels_to_reach(r["labels"], norm, 0.9)
     out["schemes"][name] = row
   out["goal"] = {}
-  for name, baseline in _goal_pairs(runs):
+  for name, baseline in common.goal_pairs(runs):
     ig, rnd = np.asarray(runs[name]["returns"]), np.asarray(runs[baseline]["returns"])
     if ig.shape[1] != rnd.shape[1]:
       continue
