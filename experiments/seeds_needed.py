@@ -95,11 +95,11 @@ def collect(folders: list[str], effect: float) -> list[dict]:
     with open(os.path.join(folder, "fig2.json")) as f:
       res = json.load(f)
     for env, env_res in res["envs"].items():
-      runs = {k: v for k, v in env_res.get("schemes", {}).items() if v.get("complete", True)}
+      runs = env_res.get("schemes", {})   # runs cut short count: both at the same checkpoints
       for name, baseline in common.goal_pairs(runs):
         rule, base = runs[name], runs[baseline]
         ra, rb = np.asarray(rule["returns"]), np.asarray(base["returns"])
-        if ra.shape[1] != rb.shape[1] or min(ra.shape[0], rb.shape[0]) < 2:
+        if ra.shape[1] != rb.shape[1] or ra.shape[1] < 2 or min(ra.shape[0], rb.shape[0]) < 2:
           continue
         paired = common.same_seeds(ra, rb, rule.get("seed", 0), base.get("seed", 0))
         out.append({"folder": folder, "env": env, "rule": name, "baseline": baseline,
