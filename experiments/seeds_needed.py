@@ -89,14 +89,19 @@ def pair_rows(rule: dict, base: dict, effect: float, paired: bool) -> list[dict]
   return rows
 
 
-def collect(folders: list[str], effect: float) -> list[dict]:
+def collect(folders: list[str], effect: float,
+            pairs: list[tuple[str, str]] | None = None) -> list[dict]:
+  """Every pair of every env of every folder: ``pairs`` (run, baseline) where both are there,
+  else Figure 2's goal pairs (``common.goal_pairs``)."""
   out = []
   for folder in folders:
     with open(os.path.join(folder, "fig2.json")) as f:
       res = json.load(f)
     for env, env_res in res["envs"].items():
       runs = env_res.get("schemes", {})   # runs cut short count: both at the same checkpoints
-      for name, baseline in common.goal_pairs(runs):
+      chosen = ([(a, b) for a, b in pairs if a in runs and b in runs] if pairs
+                else common.goal_pairs(runs))
+      for name, baseline in chosen:
         rule, base = runs[name], runs[baseline]
         ra, rb = np.asarray(rule["returns"]), np.asarray(base["returns"])
         if ra.shape[1] != rb.shape[1] or ra.shape[1] < 2 or min(ra.shape[0], rb.shape[0]) < 2:
@@ -139,23 +144,33 @@ def main(argv=None) -> int:
   p.add_argument("folders", nargs="+", metavar="DIR", help="folders with a fig2.json each")
   p.add_argument("--effect", type=float, default=0.1,
                  help="effect size as a fraction of random's gain (default: %(default)s)")
+  p.add_argument("--pairs", nargs="+", default=None, metavar="RUN:BASELINE",
+                 help="these pairs instead of the goal checks', e.g. random@keys2:random (a "
+                      "null control: random against itself with other draws)")
   p.add_argument("--out", default=None, help="folder for seeds_needed.md / .json")
   args = p.parse_args(argv)
+  pairs = None
+  if args.pairs:
+    pairs = [tuple(x.split(":")) for x in args.pairs]
+    bad = [x for x, t in zip(args.pairs, pairs) if len(t) != 2 or not all(t)]
+    if bad:
+      raise SystemExit(f"--pairs {bad[0]!r}: expected RUN:BASELINE, e.g. random@keys2:random")
   if not 0.0 < args.effect:
     raise SystemExit(f"--effect {args.effect}: must be > 0 (a fraction of random's gain, e.g. 0.1)")
   for folder in args.folders:
     if not os.path.isfile(os.path.join(folder, "fig2.json")):
       raise SystemExit(f"{folder!r}: no fig2.json (a fig2_labels_vs_return.py --out folder)")
-  pairs = collect(args.folders, args.effect)
-  if not pairs:
-    raise SystemExit("no rule with a random baseline in " + " ".join(args.folders))
-  text = table_markdown(pairs, args.effect)
+  found = collect(args.folders, args.effect, pairs)
+  if not found:
+    raise SystemExit(("none of --pairs " + " ".join(args.pairs) if pairs else
+                      "no rule with a random baseline") + " in " + " ".join(args.folders))
+  text = table_markdown(found, args.effect)
   if args.out:
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "seeds_needed.md"), "w") as f:
       f.write(text)
     with open(os.path.join(args.out, "seeds_needed.json"), "w") as f:
-      json.dump({"effect": args.effect, "command": common.command_line(argv), "pairs": pairs},
+      json.dump({"effect": args.effect, "command": common.command_line(argv), "pairs": found},
                 f, indent=1)
   print(text, flush=True)
   return 0

@@ -49,6 +49,9 @@ def test_collect_pairs_by_seed_and_computes_the_rows_by_hand(tmp_path):
   assert not q["paired"] and q["budgets"][0]["corr"] is None
   # unpaired: sqrt(var_a + var_b) = sqrt(4 + 1)
   np.testing.assert_allclose(q["budgets"][0]["sd"], np.sqrt(5.0))
+  (own,) = seeds_needed.collect([str(tmp_path)], 0.1, pairs=[("ensemble", "random"),
+                                                              ("missing", "random")])
+  assert own["rule"] == "ensemble" and own["budgets"][0]["diff"] == -11.0
   text = seeds_needed.table_markdown(pairs, 0.1)
   assert "| point_nav | infogain - random | 3 | 50 | +3.0 | 1.0 | +1.00 |" in text
   assert "unpaired" in text
@@ -60,3 +63,5 @@ def test_main_names_a_folder_without_results(tmp_path):
     seeds_needed.main([str(tmp_path)])
   with pytest.raises(SystemExit, match="--effect"):
     seeds_needed.main([str(tmp_path), "--effect", "0"])
+  with pytest.raises(SystemExit, match="RUN:BASELINE"):
+    seeds_needed.main([str(tmp_path), "--pairs", "random"])
