@@ -637,6 +637,21 @@ def test_power_scores_draw_in_proportion_to_score_to_the_beta():
                                 power_scores(s, jax.random.PRNGKey(2), 1.0))
 
 
+def test_power_batches_of_random_scores_are_uniform_subsets():
+  # experiments/README.md's null control (random against random with power_beta=1, other draws
+  # of the same distribution) rests on this: the top t of beta log u + g, u ~ U[0, 1) and g
+  # Gumbel, all iid, is a uniformly random t-subset. Every pair is picked with prob t / N.
+  n, t = 10, 3
+  pairs = jnp.stack([jnp.arange(n), (jnp.arange(n) + 1) % n], axis=1)   # n distinct pairs
+  pick = jax.jit(jax.vmap(lambda k: select_top(
+      power_scores(random_scores(jax.random.fold_in(k, 0), n), jax.random.fold_in(k, 1), 1.0),
+      pairs, t)[0]))
+  chosen = np.asarray(pick(jax.random.split(jax.random.PRNGKey(3), 8000)))
+  freq = np.bincount(chosen.ravel(), minlength=n) / len(chosen)
+  np.testing.assert_allclose(freq, t / n, atol=0.02)   # binomial std 0.005
+  assert all(len(set(row)) == t for row in chosen[:100])
+
+
 def _rollout(t, b, done):
   steps = jnp.arange(t, dtype=jnp.float32)[:, None] * jnp.ones((1, b))
   envs = jnp.arange(b, dtype=jnp.float32)[None, :] * jnp.ones((t, 1))
