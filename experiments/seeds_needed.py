@@ -81,7 +81,8 @@ def pair_rows(rule: dict, base: dict, effect: float, paired: bool) -> list[dict]
       sd = float(np.sqrt(a[:, i].var(ddof=1) + b[:, i].var(ddof=1)))
     d = float(a[:, i].mean() - b[:, i].mean())
     gain = float(b[:, i].mean()) - init
-    corr = float(np.corrcoef(a[:, i], b[:, i])[0, 1]) if paired and sd > 0 else None
+    spread = a[:, i].std() > 0 and b[:, i].std() > 0       # a correlation needs both
+    corr = float(np.corrcoef(a[:, i], b[:, i])[0, 1]) if paired and spread else None
     rows.append({"labels": int(rule["labels"][i]), "diff": d, "sd": sd, "corr": corr,
                  "random_gain": gain,
                  "seeds_effect": seeds_for_power(effect * gain, sd) if gain > 0 else None,

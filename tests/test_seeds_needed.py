@@ -6,6 +6,7 @@ import os
 import sys
 
 import numpy as np
+import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
 
@@ -58,7 +59,6 @@ def test_collect_pairs_by_seed_and_computes_the_rows_by_hand(tmp_path):
 
 
 def test_main_names_a_folder_without_results(tmp_path):
-  import pytest
   with pytest.raises(SystemExit, match="no fig2.json"):
     seeds_needed.main([str(tmp_path)])
   with pytest.raises(SystemExit, match="--effect"):
