@@ -106,7 +106,41 @@ def build_parser() -> argparse.ArgumentParser:
   a("--merge-seeds", action="store_true",
     help="with --merge: where DIR already holds the env and scheme, append the folder's seeds "
          "to it (the same settings run from another --seed) instead of replacing it")
+  a("--ceiling", nargs="+", default=[], metavar="DIR",
+    help="with --replot: take each env's true-reward PPO ceiling from the first of these "
+         "folders' fig2.json that has one, where DIR has none (the same env sizes: cycles and "
+         "env steps per cycle; e.g. loops run with --no-ppo)")
   return p
+
+
+def add_ceilings(results: dict, folders: list[str]) -> list[str]:
+  """Copy into ``results`` each env's ``ppo`` run from the first of ``folders`` that has one,
+  where ``results`` has none; the copy records its folder under ``from``. Returns the envs
+  given a ceiling.
+
+  Raises:
+    SystemExit: where a folder lacks fig2.json, or its PPO run's sizes (cycles, env steps per
+      cycle) differ from the env's loop runs.
+  """
+  added = []
+  for folder in folders:
+    path = os.path.join(folder, "fig2.json")
+    if not os.path.exists(path):
+      raise SystemExit(f"--ceiling: {folder}: no fig2.json")
+    for env, theirs in _load(path)["envs"].items():
+      mine = results["envs"].get(env)
+      if mine is None or "ppo" in mine or "ppo" not in theirs:
+        continue
+      ppo = theirs["ppo"]
+      size = (ppo["config"]["cycles"], ppo["config"]["steps_per_cycle"])
+      for name, run in mine.get("schemes", {}).items():
+        if (run["config"]["cycles"], run["config"]["steps_per_cycle"]) != size:
+          raise SystemExit(
+              f"--ceiling: {folder}: {env}'s PPO ran {size[0]} cycles of {size[1]} env steps, "
+              f"{name} {run['config']['cycles']} of {run['config']['steps_per_cycle']}")
+      mine["ppo"] = {**ppo, "from": folder}
+      added.append(env)
+  return added
 
 
 # ---------------------------------------------------------------------------------------------
@@ -246,11 +280,48 @@ def plot(results: dict, path: str) -> bool:
   return True
 
 
+def plot_diff(results: dict, path: str) -> bool:
+  """Each goal pair's difference of mean returns (rule - baseline) against labels, one panel per
+  env, with the paired 95% interval where both ran the same seeds (else Welch's, dotted edges).
+  False (nothing drawn) without matplotlib or without any pair."""
+  plt = common.plt()
+  summaries = {env: env_summary(r) for env, r in results["envs"].items()}
+  envs = [env for env, s in summaries.items() if s["goal"]]
+  if plt is None or not envs:
+    return False
+  fig, axes = plt.subplots(1, len(envs), figsize=(4.6 * len(envs), 3.6), squeeze=False)
+  for ax, env in zip(axes[0], envs):
+    runs = results["envs"][env]["schemes"]
+    for k, (name, g) in enumerate(summaries[env]["goal"].items()):
+      labels = runs[name]["labels"]
+      paired = "paired_lo" in g
+      lo, hi = (g["paired_lo"], g["paired_hi"]) if paired else (g["diff_lo"], g["diff_hi"])
+      c = f"C{k}"
+      ax.plot(labels, g["diff"], marker="o", ms=3.5, color=c,
+              label=f"{name} - {g['baseline']} ({len(runs[name]['returns'])} seeds, "
+                    f"{'paired' if paired else 'Welch'})")
+      ax.fill_between(labels, lo, hi, color=c, alpha=0.2, ls="-" if paired else ":")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_title(env)
+    ax.set_xlabel("labels used")
+    ax.set_ylabel("difference of mean true return")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+  fig.suptitle("Rule minus its random baseline: mean difference over seeds, 95% interval",
+               fontsize=10)
+  fig.tight_layout()
+  fig.savefig(path, dpi=120)
+  plt.close(fig)
+  return True
+
+
 def write_outputs(results: dict, out: str) -> None:
   with open(os.path.join(out, "table.md"), "w") as f:
     f.write(table_markdown(results))
   drew = plot(results, os.path.join(out, "fig2.png"))
-  common.log(f"wrote {out}/table.md" + (" and fig2.png" if drew else " (no matplotlib: no PNG)"))
+  drew_diff = drew and plot_diff(results, os.path.join(out, "fig2_diff.png"))
+  common.log(f"wrote {out}/table.md" + (" and fig2.png" if drew else " (no matplotlib: no PNG)")
+             + (" and fig2_diff.png" if drew_diff else ""))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -392,7 +463,10 @@ def main(argv=None) -> int:
         common.log(f"{folder}: no fig2.json (the run saved nothing), skipped")
         continue
       merge_into(results, _load(os.path.join(folder, "fig2.json")), folder, args.merge_seeds)
-    if args.merge:
+    added = add_ceilings(results, args.ceiling)
+    for env in added:
+      common.log(f"{env}: true-reward PPO ceiling from {results['envs'][env]['ppo']['from']}")
+    if args.merge or added:
       common.save_json(path, results)
     write_outputs(results, args.out)
     if args.draw:

@@ -1,0 +1,78 @@
+"""experiments/fig2_labels_vs_return.py's goal checks and drawings, on results written by hand."""
+
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
+
+import fig2_labels_vs_return as fig2  # noqa: E402
+
+
+def _run(finals, seed=0):
+  # Checkpoint 0 before any label (every seed 0), then one budget of 50 labels.
+  return {"labels": [0, 50], "returns": [[0.0, f] for f in finals], "seed": seed,
+          "complete": True}
+
+
+def _results():
+  return {"envs": {"point_nav": {"schemes": {
+      "random": _run([10.0, 11.0, 12.0]),
+      "infogain": _run([12.0, 14.0, 16.0]),          # per-seed differences 2, 3, 4
+      "infogain@x": _run([12.0, 14.0, 16.0], seed=5)}}}}  # other seeds: Welch only
+
+
+def test_goal_checks_pair_by_seed_and_count_by_hand():
+  goal = fig2.env_summary(_results()["envs"]["point_nav"])["goal"]
+  assert sorted(goal) == ["infogain", "infogain@x"]
+  g = goal["infogain"]
+  assert g["diff"][1] == pytest.approx(3.0)
+  # Paired: mean 3, sd 1 over 3 seeds, t(0.975, 2) = 4.303: 3 -/+ 4.303 / sqrt(3).
+  half = 4.302653 / np.sqrt(3.0)
+  assert g["paired_lo"][1] == pytest.approx(3.0 - half, abs=1e-4)
+  assert g["paired_hi"][1] == pytest.approx(3.0 + half, abs=1e-4)
+  assert (g["paired_better"], g["paired_worse"], g["ig_mean_ge_random"]) == (1, 0, 1)
+  # Welch's interval is wider here (the seeds' spread, sd 1 and 2, is not taken out).
+  assert g["diff_lo"][1] < g["paired_lo"][1]
+  assert "paired_lo" not in goal["infogain@x"]
+  # infogain's mean (14) passes random's final mean (11) at the one budget: 50 of 50 labels.
+  assert g["labels_ig_to_random_final"] == 50 and not g["half_budget_holds"]
+
+
+def test_outputs_draw_the_difference_figure_only_where_a_pair_exists(tmp_path):
+  pytest.importorskip("matplotlib")
+  fig2.write_outputs(_results(), str(tmp_path))
+  assert (tmp_path / "fig2.png").stat().st_size > 0
+  assert (tmp_path / "fig2_diff.png").stat().st_size > 0
+  assert "| point_nav | infogain vs random | 1/1 |" in (tmp_path / "table.md").read_text()
+  only_random = {"envs": {"point_nav": {"schemes": {"random": _run([1.0, 2.0])}}}}
+  assert not fig2.plot_diff(only_random, str(tmp_path / "none.png"))
+  assert not (tmp_path / "none.png").exists()
+
+
+def test_ceilings_come_from_the_first_folder_with_one_and_must_match_the_sizes(tmp_path):
+  import json
+
+  def sized(run, cycles=100, steps=5120):
+    return {**run, "config": {"cycles": cycles, "steps_per_cycle": steps}}
+
+  results = {"envs": {"hopper": {"schemes": {"random": sized(_run([1.0, 2.0]))}},
+                      "reacher": {"schemes": {"random": sized(_run([1.0, 2.0]))},
+                                  "ppo": sized(_run([7.0, 7.0]))}}}
+  for name, ppo in [("a", None), ("b", sized(_run([9.0, 9.0]))), ("c", sized(_run([5.0, 5.0])))]:
+    envs = {"hopper": {"schemes": {}, **({"ppo": ppo} if ppo else {})},
+            "reacher": {"ppo": sized(_run([0.0, 0.0]))}}
+    (tmp_path / name).mkdir()
+    (tmp_path / name / "fig2.json").write_text(json.dumps({"envs": envs}))
+  folders = [str(tmp_path / n) for n in "abc"]
+  assert fig2.add_ceilings(results, folders) == ["hopper"]
+  assert results["envs"]["hopper"]["ppo"]["returns"][0][1] == 9.0     # b's, the first with one
+  assert results["envs"]["hopper"]["ppo"]["from"] == folders[1]
+  assert results["envs"]["reacher"]["ppo"]["returns"][0][1] == 7.0    # its own is kept
+  other = {"envs": {"hopper": {"schemes": {"random": sized(_run([1.0, 2.0]), cycles=50)}}}}
+  with pytest.raises(SystemExit, match="hopper's PPO ran 100 cycles of 5120 env steps, random 50"):
+    fig2.add_ceilings(other, folders)
+  with pytest.raises(SystemExit, match="no fig2.json"):
+    fig2.add_ceilings(other, [str(tmp_path / "missing")])
