@@ -37,10 +37,21 @@ _KL_WEIGHT = 0.1
 # (2026-12-18): point_nav 4 of 10 (top t 2 of 10, significantly worse at 99 labels), pendulum
 # 7 of 10, both level with random at the end. On reacher it was not better (5 of 10 against 5
 # random seeds; one seed fell late), and on hopper worse (3 of 10 at KL weight 0.1, against 8
-# of 10 with top t at 1), so those keep the seed's top t (experiments/README.md). Hopper's top t
-# with 10 seeds (2026-12-18): 4 of 10 at half size, 7 of 8 at the full CPU preset, none
-# significant.
+# of 10 with top t at 1), so those first kept the seed's top t (experiments/README.md).
 _POWER_AFTER_RANDOM = dict(power_beta=1.0, random_rounds=3)
+
+# Reacher and hopper draw power batches too (since 2026-12-22), from the first round (no random
+# rounds: the GPU runs below had none). On one H100 with many vmapped seeds, each rule against
+# its random twin in one program (experiments/README.md, "many seeds on the GPU"): on hopper
+# (half size, 32 seeds) the top t was behind random at every budget, paired-significantly at 4
+# (-138 at 350 labels), and power batches were ahead at every budget (+45, none significant);
+# power batches against the top t on the same seeds: ahead at every budget, paired-significantly
+# at all 10 (+98..+163). On reacher (32 seeds) power batches were ahead of random at the last 6
+# budgets, paired-significantly at 400 labels (+12.2, +5..+20), and ahead of the 10 top-t seeds of
+# the earlier GPU run at every budget (significantly at the last 4, +32..+48) where random's two
+# runs were level. The offline runs with the policy held fixed (2026-12-21) said why: the top t's
+# batches reuse segments.
+_POWER = dict(power_beta=1.0)
 
 # Pairs scored at once in a labelling round (2016 pairs of 64 candidates). 1024 held
 # 1024 * 8 samples * |theta| gradient entries, ~840 MiB of temporaries, and on a 2-core CPU made
@@ -149,7 +160,7 @@ _PRESETS = {
         # random, and against -73.0 (infogain) / -75.8 (random) with the full KL (5 seeds)
         # (2026-12-17, experiments/README.md).
         reward=dataclasses.replace(_REWARD, normalize_inputs=True, kl_weight=_KL_WEIGHT),
-        query=QueryConfig(segment_length=25, num_candidates=64, chunk_size=_CHUNK),
+        query=QueryConfig(segment_length=25, num_candidates=64, chunk_size=_CHUNK, **_POWER),
         # 2048 x 50 x 4 = 409,600 env steps a cycle. True-reward PPO reached -42 at 21.3M on one
         # H100, but the preference run with the settings above was still rising at 60 cycles
         # (24.6M env steps; training return -119.2, eval -108.0), as the CPU runs were at cycle
@@ -187,7 +198,7 @@ _PRESETS = {
                       reward_scaling=1.0, num_minibatches=32, num_updates_per_batch=4),
         trpo=TRPOConfig(max_kl=0.01, discounting=0.97, reward_scaling=1.0),
         loop=LoopConfig(num_cycles=200, label_budget=700, label_every=5),
-        query=QueryConfig(segment_length=20, num_candidates=64, chunk_size=_CHUNK),
+        query=QueryConfig(segment_length=20, num_candidates=64, chunk_size=_CHUNK, **_POWER),
         # 2048 x 20 = 40,960 env steps a cycle: 250 cycles are 10M (Brax's hopper budget is
         # larger; untuned here).
         accelerator_num_envs=2048, accelerator_cycles=250,

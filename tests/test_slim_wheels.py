@@ -1,0 +1,30 @@
+"""experiments/slim_wheels.py on wheels written by hand."""
+
+import os
+import sys
+import zipfile
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
+
+import slim_wheels  # noqa: E402
+
+
+def test_drops_viewer_packages_and_mujocos_viewer_files_with_their_record_lines(tmp_path):
+  keep = ["mujoco/__init__.py", "mujoco/libmujoco.so.3", "mujoco/include/mujoco/experimental/a.h"]
+  gone = ["mujoco/experimental/studio/ux.so", "mujoco/_simulate.cpython-312.so",
+          "mujoco/_render_filament.cpython-312.so"]
+  record = "mujoco-3.0.dist-info/RECORD"
+  whl = tmp_path / "mujoco-3.0-cp312-cp312-linux_x86_64.whl"
+  with zipfile.ZipFile(whl, "w") as z:
+    for name in keep + gone:
+      z.writestr(name, b"x" * 100)
+    z.writestr(record, "\n".join(f"{n},sha256=0,100" for n in keep + gone) + f"\n{record},,\n")
+  (tmp_path / "glfw-2.11.1-py3-none-any.whl").write_bytes(b"")
+  (tmp_path / "brax-0.14.2-py3-none-any.whl").write_bytes(b"")
+  assert slim_wheels.main([str(tmp_path)]) == 0
+  assert sorted(p.name for p in tmp_path.iterdir()) == [
+      "brax-0.14.2-py3-none-any.whl", whl.name]
+  with zipfile.ZipFile(whl) as z:
+    assert sorted(z.namelist()) == sorted(keep + [record])
+    lines = z.read(record).decode().split()
+  assert [l.split(",")[0] for l in lines] == keep + [record]
