@@ -19,7 +19,8 @@ environments on the MJX backend, this measures:
   compiled cycle (arguments + outputs + temporaries).
 - **seeds**: ``Cycle.run_seeds`` with 1, 4 and 16 vmapped seeds: time per call relative to 1.
 - **variants** (``--variant-envs``): the cycle with one stage left out, to see what dominates:
-  random queries (no information-gain ranking), a 1-step reward fit, no labelling rounds
+  random queries (no information-gain ranking), the seed's top-t batches instead of the presets'
+  power batches (``power_beta=None``, no random rounds), a 1-step reward fit, no labelling rounds
   (``label_every`` huge: rollout + policy reward + PPO), and ``infomax.rl.make_trainer`` (rollout
   + PPO on the true reward, our plain RL trainer).
 
@@ -80,7 +81,7 @@ SCALES = {
     "small": dict(brax_steps=100_000, brax_eval_envs=16, repeats=2, seeds=(1, 4),
                   deadline_min=7.0),
 }
-VARIANTS = ("cycle", "random_queries", "fit_1_step", "no_labelling", "rl_trainer")
+VARIANTS = ("cycle", "random_queries", "top_t_batches", "fit_1_step", "no_labelling", "rl_trainer")
 
 
 def _log(msg: str) -> None:
@@ -173,6 +174,8 @@ def _make(pre, env, rl, variant: str):
     return make_trainer(env, rl, pre.ppo)
   if variant == "random_queries":
     query = dataclasses.replace(query, scheme="random", joint_batch=False)
+  elif variant == "top_t_batches":
+    query = dataclasses.replace(query, power_beta=None, random_rounds=0)
   elif variant == "fit_1_step":
     loop = dataclasses.replace(loop, reward_fit_steps=1)
   elif variant == "no_labelling":
@@ -303,6 +306,8 @@ def main(argv=None):
                   help="envs whose seed scaling is measured (default: reacher)")
   ap.add_argument("--variant-envs", nargs="*", default=["reacher"],
                   help="envs whose stage variants are measured (default: reacher)")
+  ap.add_argument("--variants", nargs="+", default=list(VARIANTS[1:]), choices=VARIANTS[1:],
+                  help="which stage variants --variant-envs measure (default: all)")
   ap.add_argument("--no-brax", action="store_true", help="skip Brax's PPO")
   ap.add_argument("--brax-first", action="store_true",
                   help="run Brax's PPO before the cycle for each env (a call cut short by a time "
@@ -389,7 +394,7 @@ def main(argv=None):
       row["seeds"] = _measure_seeds(pre, env, rl, inits[name], seeds, k_env, repeats)
       row["peak_bytes_after_seeds"] = _peak_bytes()
       save()
-    for v in VARIANTS[1:] if name in args.variant_envs else ():
+    for v in [v for v in VARIANTS[1:] if v in args.variants] if name in args.variant_envs else ():
       if late(f"{name} {v}"):
         continue
       row["variants"][v] = m = _measure_variant(pre, env, rl, v, states0[name], k_env, repeats)
