@@ -377,7 +377,8 @@ def tagged_random(name: str, names) -> str | None:
 def goal_pairs(runs: dict) -> list[tuple[str, str]]:
   """(information-gain run, its random baseline) pairs of the goal checks.
 
-  Every infogain run (tagged variants included) against plain random; and a tagged infogain or
+  Every infogain run (tagged variants included) and plain BALD (on the BNN, as random) against
+  plain random; and a tagged infogain or
   BALD run, e.g. ``bald@ens`` (BALD over the ensemble's members, the exact expected information
   gain of that particle posterior), against random with the same tag where there is one, so that
   both use the same reward model. A tag ``MODEL+VARIANT`` (``bald@ens+div``: a query-side
@@ -390,7 +391,7 @@ def goal_pairs(runs: dict) -> list[tuple[str, str]]:
     same = tagged_random(name, runs)
     if base in ("infogain", "bald", "epig") and same:
       pairs.append((name, same))
-    elif base in ("infogain", "epig") and "random" in runs:
+    elif (base in ("infogain", "epig") or name == "bald") and "random" in runs:
       pairs.append((name, "random"))
   return pairs
 

@@ -76,3 +76,13 @@ def test_ceilings_come_from_the_first_folder_with_one_and_must_match_the_sizes(t
     fig2.add_ceilings(other, folders)
   with pytest.raises(SystemExit, match="no fig2.json"):
     fig2.add_ceilings(other, [str(tmp_path / "missing")])
+
+
+def test_goal_pairs_compare_each_information_rule_with_random_on_its_own_reward_model():
+  import common
+
+  names = ["random", "infogain", "bald", "ensemble", "infogain@pow", "random@ens", "bald@ens",
+           "epig@ens+pow", "bald@lap"]
+  assert common.goal_pairs(dict.fromkeys(names)) == [
+      ("infogain", "random"), ("bald", "random"), ("infogain@pow", "random"),
+      ("bald@ens", "random@ens"), ("epig@ens+pow", "random@ens")]
