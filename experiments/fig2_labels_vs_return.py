@@ -282,7 +282,8 @@ def plot(results: dict, path: str) -> bool:
 
 def plot_diff(results: dict, path: str) -> bool:
   """Each goal pair's difference of mean returns (rule - baseline) against labels, one panel per
-  env, with the paired 95% interval where both ran the same seeds (else Welch's, dotted edges).
+  env, with the paired 95% interval where both ran the same seeds (else Welch's; the legend says
+  which).
   False (nothing drawn) without matplotlib or without any pair."""
   plt = common.plt()
   summaries = {env: env_summary(r) for env, r in results["envs"].items()}
@@ -300,7 +301,7 @@ def plot_diff(results: dict, path: str) -> bool:
       ax.plot(labels, g["diff"], marker="o", ms=3.5, color=c,
               label=f"{name} - {g['baseline']} ({len(runs[name]['returns'])} seeds, "
                     f"{'paired' if paired else 'Welch'})")
-      ax.fill_between(labels, lo, hi, color=c, alpha=0.2, ls="-" if paired else ":")
+      ax.fill_between(labels, lo, hi, color=c, alpha=0.2)
     ax.axhline(0.0, color="k", lw=0.8)
     ax.set_title(env)
     ax.set_xlabel("labels used")

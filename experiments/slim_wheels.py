@@ -41,8 +41,7 @@ def slim_mujoco(path: str) -> tuple[int, int]:
 
 
 def main(argv=None) -> int:
-  folder = (argv if argv is not None else sys.argv[1:]) or [".whl"]
-  folder = folder[0]
+  folder = ((argv if argv is not None else sys.argv[1:]) or [".whl"])[0]
   if not os.path.isdir(folder):
     raise SystemExit(f"{folder}: no such folder (run ../shared/tools/gpu-wheels.sh first)")
   for path in sorted(glob.glob(os.path.join(folder, "*.whl"))):

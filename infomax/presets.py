@@ -28,20 +28,8 @@ _REWARD = RewardConfig(policy_reward="mean")
 # half the preset's size; none significant; 2026-12-17, experiments/README.md).
 _KL_WEIGHT = 0.1
 
-# The batch rule on point_nav and pendulum: the first 3 labelling rounds ask random pairs, later
-# rounds draw the batch with probability proportional to the information gain (power
-# acquisition, beta 1) instead of taking the top t. On the CPU (5 seeds, KL weight 0.1; equal
-# to random's by construction: pendulum's first 3 budgets, point_nav's first) infogain was at
-# or above random at 8 of 10 budgets on point_nav (3 of 10 with top-t) and at 7 of 10 on
-# pendulum (0 of 10; final 989.8 against 960.4), none significantly worse. With 10 seeds
-# (2026-12-18): point_nav 4 of 10 (top t 2 of 10, significantly worse at 99 labels), pendulum
-# 7 of 10, both level with random at the end. On reacher it was not better (5 of 10 against 5
-# random seeds; one seed fell late), and on hopper worse (3 of 10 at KL weight 0.1, against 8
-# of 10 with top t at 1), so those first kept the seed's top t (experiments/README.md).
-_POWER_AFTER_RANDOM = dict(power_beta=1.0, random_rounds=3)
-
-# Reacher and hopper draw power batches too (since 2026-12-22), from the first round (no random
-# rounds: the GPU runs below had none). On one H100 with many vmapped seeds, each rule against
+# Power batches (beta 1): the batch rule of every preset. Reacher and hopper (since 2026-12-22)
+# draw them from the first round (no random rounds: the GPU runs below had none). On one H100 with many vmapped seeds, each rule against
 # its random twin in one program (experiments/README.md, "many seeds on the GPU"): on hopper
 # (half size, 32 seeds) the top t was behind random at every budget, paired-significantly at 4
 # (-138 at 350 labels), and power batches were ahead at every budget (+45, none significant);
@@ -52,6 +40,18 @@ _POWER_AFTER_RANDOM = dict(power_beta=1.0, random_rounds=3)
 # runs were level. The offline runs with the policy held fixed (2026-12-21) said why: the top t's
 # batches reuse segments.
 _POWER = dict(power_beta=1.0)
+
+# The batch rule on point_nav and pendulum: the first 3 labelling rounds ask random pairs, later
+# rounds draw the batch with probability proportional to the information gain (power
+# acquisition, beta 1) instead of taking the top t. On the CPU (5 seeds, KL weight 0.1; equal
+# to random's by construction: pendulum's first 3 budgets, point_nav's first) infogain was at
+# or above random at 8 of 10 budgets on point_nav (3 of 10 with top-t) and at 7 of 10 on
+# pendulum (0 of 10; final 989.8 against 960.4), none significantly worse. With 10 seeds
+# (2026-12-18): point_nav 4 of 10 (top t 2 of 10, significantly worse at 99 labels), pendulum
+# 7 of 10, both level with random at the end. On reacher it was not better (5 of 10 against 5
+# random seeds; one seed fell late), and on hopper worse (3 of 10 at KL weight 0.1, against 8
+# of 10 with top t at 1), so those first kept the seed's top t (experiments/README.md).
+_POWER_AFTER_RANDOM = dict(_POWER, random_rounds=3)
 
 # Pairs scored at once in a labelling round (2016 pairs of 64 candidates). 1024 held
 # 1024 * 8 samples * |theta| gradient entries, ~840 MiB of temporaries, and on a 2-core CPU made
