@@ -384,11 +384,13 @@ def goal_pairs(runs: dict) -> list[tuple[str, str]]:
   both use the same reward model. A tag ``MODEL+VARIANT`` (``bald@ens+div``: a query-side
   variant on that model) is compared against ``random@MODEL``, or against the longest prefix of
   the tag that random has (``epig@ens+pow+rr3`` against ``random@ens+pow`` where that exists).
+  Plain BALD is compared against ``random@bald`` where there is one: its own random twin (a
+  ``--with-random`` BALD program's, renamed on merging beside infogain's twin, ``random``).
   """
   pairs = []
   for name in runs:
     base = name.partition("@")[0]
-    same = tagged_random(name, runs)
+    same = "random@bald" if name == "bald" and "random@bald" in runs else tagged_random(name, runs)
     if base in ("infogain", "bald", "epig") and same:
       pairs.append((name, same))
     elif (base in ("infogain", "epig") or name == "bald") and "random" in runs:

@@ -106,6 +106,12 @@ def build_parser() -> argparse.ArgumentParser:
   a("--merge-seeds", action="store_true",
     help="with --merge: where DIR already holds the env and scheme, append the folder's seeds "
          "to it (the same settings run from another --seed) instead of replacing it")
+  a("--merge-rename", nargs="+", default=[], metavar="[ENV:]OLD=NEW",
+    help="with --merge: rename these folders' runs before merging, in every env or in ENV only "
+         "(e.g. random=random@bald: a BALD program's random twin kept beside infogain's)")
+  a("--merge-drop", nargs="+", default=[], metavar="[ENV:]NAME",
+    help="with --merge: leave these runs of the folders out (e.g. hopper:infogain, a rule the "
+         "preset no longer draws)")
   a("--ceiling", nargs="+", default=[], metavar="DIR",
     help="with --replot: take each env's true-reward PPO ceiling from the first of these "
          "folders' fig2.json that has one, where DIR has none (the same env sizes: cycles and "
@@ -272,7 +278,7 @@ def plot(results: dict, path: str) -> bool:
     ax.set_xlabel("labels used (PPO: at the same env steps)")
     ax.set_ylabel("true return (policy mode)")
     ax.grid(alpha=0.3)
-  axes[0][0].legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=6, loc="lower right")  # per panel: the seed counts differ between envs
   fig.suptitle("True return against labels used: mean over seeds, 95% t intervals", fontsize=10)
   fig.tight_layout()
   fig.savefig(path, dpi=120)
@@ -383,6 +389,45 @@ def merge_into(results: dict, other: dict, source: str, seeds: bool = False) -> 
     results.setdefault("versions", other["versions"])
 
 
+def _env_name(item: str) -> tuple[str | None, str]:
+  env, sep, name = item.rpartition(":")
+  return (env if sep else None), name
+
+
+def rename_runs(other: dict, renames: list[str], drops: list[str], source: str = "") -> dict:
+  """``other`` (a loaded fig2.json) with runs dropped (``[ENV:]NAME``) and renamed
+  (``[ENV:]OLD=NEW``), in every env or only in ENV; the other keys are kept.
+
+  Raises:
+    SystemExit: on an item without ``=``, or naming a run that no env of ``other`` holds (the
+      message lists the runs there are).
+  """
+  envs = {env: {**res, "schemes": dict(res.get("schemes", {}))}
+          for env, res in other["envs"].items()}
+  held = sorted({f"{env}:{n}" for env, res in envs.items() for n in res["schemes"]})
+
+  def targets(env, name, flag, item):
+    hits = [e for e, res in envs.items() if (env is None or e == env) and name in res["schemes"]]
+    if not hits:
+      raise SystemExit(f"{flag} {item}: {source or 'the folder'} holds no such run; it holds: "
+                       f"{', '.join(held) or 'none'}")
+    return hits
+
+  for item in drops:
+    env, name = _env_name(item)
+    for e in targets(env, name, "--merge-drop", item):
+      del envs[e]["schemes"][name]
+  for item in renames:
+    old, sep, new = item.partition("=")
+    if not sep or not new:
+      raise SystemExit(f"--merge-rename {item}: expected [ENV:]OLD=NEW, e.g. random=random@bald")
+    env, name = _env_name(old)
+    for e in targets(env, name, "--merge-rename", item):
+      runs = envs[e]["schemes"]
+      envs[e]["schemes"] = {(new if n == name else n): r for n, r in runs.items()}
+  return {**other, "envs": envs}
+
+
 def _load(path: str) -> dict:
   with open(path) as f:
     return json.load(f)
@@ -458,12 +503,17 @@ def main(argv=None) -> int:
   os.makedirs(args.out, exist_ok=True)
   path = os.path.join(args.out, "fig2.json")
   results = _load(path) if os.path.exists(path) else {"envs": {}}
+  if (args.merge_rename or args.merge_drop) and not (args.replot and args.merge):
+    raise SystemExit("--merge-rename and --merge-drop act on --merge's folders: add "
+                     "--replot --merge DIR...")
   if args.replot:
     for folder in args.merge:
       if not os.path.exists(os.path.join(folder, "fig2.json")):
         common.log(f"{folder}: no fig2.json (the run saved nothing), skipped")
         continue
-      merge_into(results, _load(os.path.join(folder, "fig2.json")), folder, args.merge_seeds)
+      other = rename_runs(_load(os.path.join(folder, "fig2.json")), args.merge_rename,
+                          args.merge_drop, folder)
+      merge_into(results, other, folder, args.merge_seeds)
     added = add_ceilings(results, args.ceiling)
     for env in added:
       common.log(f"{env}: true-reward PPO ceiling from {results['envs'][env]['ppo']['from']}")

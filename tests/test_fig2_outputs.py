@@ -86,3 +86,47 @@ def test_goal_pairs_compare_each_information_rule_with_random_on_its_own_reward_
   assert common.goal_pairs(dict.fromkeys(names)) == [
       ("infogain", "random"), ("bald", "random"), ("infogain@pow", "random"),
       ("bald@ens", "random@ens"), ("epig@ens+pow", "random@ens")]
+
+
+def test_plain_bald_is_compared_with_its_own_twin_where_one_is_kept():
+  import common
+
+  assert common.goal_pairs(dict.fromkeys(["random", "infogain", "random@bald", "bald"])) == [
+      ("infogain", "random"), ("bald", "random@bald")]
+
+
+def test_merge_renames_and_drops_runs_per_env_or_everywhere(tmp_path):
+  import json
+
+  def folder(name, envs):
+    (tmp_path / name).mkdir()
+    (tmp_path / name / "fig2.json").write_text(json.dumps({"envs": envs}))
+    return str(tmp_path / name)
+
+  many = folder("many", {
+      "hopper": {"schemes": {"random": _run([1.0, 1.0]), "infogain": _run([0.0, 0.0]),
+                             "random@pow": _run([1.0, 2.0]), "infogain@pow": _run([2.0, 3.0])}},
+      "point_nav": {"schemes": {"random": _run([5.0, 6.0]), "infogain": _run([7.0, 8.0])}}})
+  bald = folder("bald", {"hopper": {"schemes": {"random": _run([4.0, 4.0]),
+                                                "bald": _run([5.0, 6.0])}}})
+  out = str(tmp_path / "all")
+  assert fig2.main(["--replot", "--out", out, "--merge", many, "--merge-drop", "hopper:infogain",
+                    "hopper:random", "--merge-rename", "random@pow=random",
+                    "infogain@pow=infogain"]) == 0
+  assert fig2.main(["--replot", "--out", out, "--merge", bald,
+                    "--merge-rename", "random=random@bald"]) == 0
+  envs = json.loads((tmp_path / "all" / "fig2.json").read_text())["envs"]
+  hop = envs["hopper"]["schemes"]
+  assert sorted(hop) == ["bald", "infogain", "random", "random@bald"]
+  assert [r[1] for r in hop["infogain"]["returns"]] == [2.0, 3.0]     # was infogain@pow
+  assert [r[1] for r in hop["random"]["returns"]] == [1.0, 2.0]       # was random@pow
+  assert [r[1] for r in hop["random@bald"]["returns"]] == [4.0, 4.0]  # BALD's twin
+  assert sorted(envs["point_nav"]["schemes"]) == ["infogain", "random"]  # untouched
+  table = (tmp_path / "all" / "table.md").read_text()
+  assert "| hopper | bald vs random@bald | 1/1 |" in table
+  with pytest.raises(SystemExit, match="holds no such run; it holds: hopper:bald, hopper:random"):
+    fig2.main(["--replot", "--out", out, "--merge", bald, "--merge-drop", "reacher:bald"])
+  with pytest.raises(SystemExit, match="expected \\[ENV:\\]OLD=NEW"):
+    fig2.main(["--replot", "--out", out, "--merge", bald, "--merge-rename", "random"])
+  with pytest.raises(SystemExit, match="act on --merge's folders"):
+    fig2.main(["--replot", "--out", out, "--merge-drop", "bald"])
