@@ -386,10 +386,19 @@ def goal_pairs(runs: dict) -> list[tuple[str, str]]:
   the tag that random has (``epig@ens+pow+rr3`` against ``random@ens+pow`` where that exists).
   Plain BALD is compared against ``random@bald`` where there is one: its own random twin (a
   ``--with-random`` BALD program's, renamed on merging beside infogain's twin, ``random``).
+  The ensemble (disagreement querying on the MLP ensemble) is compared against ``random@ens``,
+  random queries on the same ensemble (its ``--with-random`` twin), where there is one
+  (``ensemble@TAG`` against ``random@ens+TAG``).
   """
   pairs = []
   for name in runs:
     base = name.partition("@")[0]
+    if base == "ensemble":
+      tag = name.partition("@")[2]
+      twin = f"random@ens+{tag}" if tag else "random@ens"
+      if twin in runs:
+        pairs.append((name, twin))
+      continue
     same = "random@bald" if name == "bald" and "random@bald" in runs else tagged_random(name, runs)
     if base in ("infogain", "bald", "epig") and same:
       pairs.append((name, same))

@@ -84,8 +84,11 @@ def test_goal_pairs_compare_each_information_rule_with_random_on_its_own_reward_
   names = ["random", "infogain", "bald", "ensemble", "infogain@pow", "random@ens", "bald@ens",
            "epig@ens+pow", "bald@lap"]
   assert common.goal_pairs(dict.fromkeys(names)) == [
-      ("infogain", "random"), ("bald", "random"), ("infogain@pow", "random"),
-      ("bald@ens", "random@ens"), ("epig@ens+pow", "random@ens")]
+      ("infogain", "random"), ("bald", "random"), ("ensemble", "random@ens"),
+      ("infogain@pow", "random"), ("bald@ens", "random@ens"), ("epig@ens+pow", "random@ens")]
+  # the ensemble's rule against random queries on its own model, never on the BNN's
+  assert common.goal_pairs(dict.fromkeys(["random", "ensemble", "ensemble@x", "random@ens+x"])) \
+      == [("ensemble@x", "random@ens+x")]
 
 
 def test_plain_bald_is_compared_with_its_own_twin_where_one_is_kept():
@@ -93,6 +96,16 @@ def test_plain_bald_is_compared_with_its_own_twin_where_one_is_kept():
 
   assert common.goal_pairs(dict.fromkeys(["random", "infogain", "random@bald", "bald"])) == [
       ("infogain", "random"), ("bald", "random@bald")]
+
+
+def test_with_random_names_the_ensemble_twin_after_its_reward_model(tmp_path):
+  assert fig2.twin_name_of("infogain", None) == "random"
+  assert fig2.twin_name_of("bald", "pow") == "random@pow"
+  assert fig2.twin_name_of("ensemble", None) == "random@ens"
+  assert fig2.twin_name_of("ensemble", "pow") == "random@ens+pow"
+  with pytest.raises(SystemExit, match="one scheme other than random"):
+    fig2.main(["--envs", "point_nav", "--schemes", "random", "--with-random", "--out",
+               str(tmp_path)])
 
 
 def test_merge_renames_and_drops_runs_per_env_or_everywhere(tmp_path):
@@ -130,3 +143,18 @@ def test_merge_renames_and_drops_runs_per_env_or_everywhere(tmp_path):
     fig2.main(["--replot", "--out", out, "--merge", bald, "--merge-rename", "random"])
   with pytest.raises(SystemExit, match="act on --merge's folders"):
     fig2.main(["--replot", "--out", out, "--merge-drop", "bald"])
+
+
+def test_label_diagnostics_counts_ties_and_agreement_by_hand():
+  import label_diagnostics as diag
+
+  assert [(q.start, q.stop) for q in diag.quarters(8)] == [(0, 2), (2, 4), (4, 6), (6, 8)]
+  mu = np.array([[1, 0], [0.5, 0.5], [0, 1], [0, 1]], np.float32)
+  pred1 = np.array([2.0, 0.0, 1.0, 0.0])
+  pred2 = np.array([1.0, 5.0, 3.0, 1.0])
+  # one tie of four; of the three others r_hat orders all three as their labels
+  assert diag.label_shares(mu, pred1, pred2, slice(0, 4)) == (0.25, 1.0)
+  # the first pair alone, labelled left, predicted right: no agreement; only ties: no agreement
+  assert diag.label_shares(mu, pred2, pred1, slice(0, 1)) == (0.0, 0.0)
+  ties, agree = diag.label_shares(mu, pred1, pred2, slice(1, 2))
+  assert ties == 1.0 and np.isnan(agree)
