@@ -88,10 +88,10 @@ def build_parser() -> argparse.ArgumentParser:
          "%(default)s, one process, in order)")
   a("--with-random", action="store_true",
     help="run random querying inside the scheme's program: its seeds again, asking random "
-         "pairs every round (infomax.as_random_scheme), stored as random (random@TAG), paired "
-         "by seed. One program instead of two: on a GPU, where these small runs are "
-         "latency-bound, about the time of one run. Needs one scheme other than random and "
-         "ensemble in --schemes")
+         "pairs every round (infomax.as_random_scheme), stored as random (random@TAG; for the "
+         "ensemble, random queries on its MLP ensemble, random@ens), paired by seed. One "
+         "program instead of two: on a GPU, where these small runs are latency-bound, about "
+         "the time of one run. Needs one scheme other than random in --schemes")
   a("--tag", default=None,
     help="store the runs as SCHEME@TAG (a variant, e.g. with --query overrides, drawn dashed)")
   a("--out", default="experiments/results/fig2", help="output folder (default: %(default)s)")
