@@ -374,6 +374,16 @@ def tagged_random(name: str, names) -> str | None:
   return None
 
 
+def twin_name(scheme: str, tag: str | None) -> str:
+  """The name of a scheme's random twin (``fig2 --with-random``), the run its goal checks pair it
+  with: ``random`` (``random@TAG`` with ``--tag``), or for the ensemble, whose program's reward
+  model is the MLP ensemble, ``random@ens`` (``random@ens+TAG``): random queries on that model,
+  the name the figures give any random run on it (``--reward model=ensemble --tag ens``)."""
+  if scheme == "ensemble":
+    return f"random@ens+{tag}" if tag else "random@ens"
+  return f"random@{tag}" if tag else "random"
+
+
 def goal_pairs(runs: dict) -> list[tuple[str, str]]:
   """(information-gain run, its random baseline) pairs of the goal checks.
 
@@ -394,8 +404,7 @@ def goal_pairs(runs: dict) -> list[tuple[str, str]]:
   for name in runs:
     base = name.partition("@")[0]
     if base == "ensemble":
-      tag = name.partition("@")[2]
-      twin = f"random@ens+{tag}" if tag else "random@ens"
+      twin = twin_name(base, name.partition("@")[2] or None)
       if twin in runs:
         pairs.append((name, twin))
       continue

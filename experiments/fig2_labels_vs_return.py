@@ -337,16 +337,6 @@ def write_outputs(results: dict, out: str) -> None:
 _SEED_AXIS0, _SEED_AXIS1 = common.SEED_AXIS0, common.SEED_AXIS1
 
 
-def twin_name_of(scheme: str, tag: str | None) -> str:
-  """The name ``--with-random`` stores a scheme's random twin under: ``random`` (``random@TAG``
-  with ``--tag``), or for the ensemble, whose program's reward model is the MLP ensemble,
-  ``random@ens`` (``random@ens+TAG``): random queries on that model, the name the figures give
-  any random run on it (``--reward model=ensemble --tag ens``)."""
-  if scheme == "ensemble":
-    return f"random@ens+{tag}" if tag else "random@ens"
-  return f"random@{tag}" if tag else "random"
-
-
 def _first_seeds(run: dict) -> list[tuple[int, int]]:
   """(first seed, seeds) of each vmapped run that a (possibly merged) run holds."""
   return [tuple(p) for p in run.get("seed_runs", [(run.get("seed", 0), len(run["returns"]))])]
@@ -576,7 +566,7 @@ def main(argv=None) -> int:
                  f"{0 if true_reward else built.loop.label_budget} labels, {args.seeds} seeds, "
                  f"chunks of {built.chunk}")
       twin = args.with_random and not true_reward
-      twin_name = twin_name_of(scheme, args.tag)
+      twin_name = common.twin_name(scheme, args.tag)
       twin_record = {**record, "query": dataclasses.asdict(built.query.warmup()),
                      "program": f"{name}'s, with infomax.as_random_scheme"}
 

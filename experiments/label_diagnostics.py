@@ -95,7 +95,7 @@ def main() -> None:
           line += f"  {agree:5.2f}"
         rows.append((ties, uniq, agree))
         print(line)
-    if rows and len(rows) % args.seeds == 0:
+    if rows:
       table = np.asarray(rows, np.float64).reshape(args.seeds, -1, 3)
       for q, (ties, uniq, agree) in enumerate(np.nanmean(table, axis=0)):
         print(f"  mean  quarter {q + 1}  {ties:5.2f}  {uniq:5.2f}  {agree:5.2f}")

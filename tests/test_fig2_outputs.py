@@ -99,10 +99,12 @@ def test_plain_bald_is_compared_with_its_own_twin_where_one_is_kept():
 
 
 def test_with_random_names_the_ensemble_twin_after_its_reward_model(tmp_path):
-  assert fig2.twin_name_of("infogain", None) == "random"
-  assert fig2.twin_name_of("bald", "pow") == "random@pow"
-  assert fig2.twin_name_of("ensemble", None) == "random@ens"
-  assert fig2.twin_name_of("ensemble", "pow") == "random@ens+pow"
+  import common
+
+  assert common.twin_name("infogain", None) == "random"
+  assert common.twin_name("bald", "pow") == "random@pow"
+  assert common.twin_name("ensemble", None) == "random@ens"
+  assert common.twin_name("ensemble", "pow") == "random@ens+pow"
   with pytest.raises(SystemExit, match="one scheme other than random"):
     fig2.main(["--envs", "point_nav", "--schemes", "random", "--with-random", "--out",
                str(tmp_path)])
