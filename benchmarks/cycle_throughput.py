@@ -53,16 +53,13 @@ import platform
 import statistics
 import sys
 import time
-from importlib import metadata
 
 import jax
 import jax.numpy as jnp
 
 # Importing ppo_vs_brax patches jax.device_put_replicated for Brax's training agents.
-from _record import command_line  # noqa: E402  (benchmarks/ is on sys.path as a script)
+from _record import command_line, versions  # noqa: E402  (benchmarks/ is on sys.path as a script)
 from ppo_vs_brax import run_brax  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
-
-import brax  # noqa: E402
 
 from infomax.envs import make_env  # noqa: E402
 from infomax.labelers import teacher_preset  # noqa: E402
@@ -86,16 +83,6 @@ VARIANTS = ("cycle", "random_queries", "top_t_batches", "fit_1_step", "no_labell
 
 def _log(msg: str) -> None:
   print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
-
-
-def _versions() -> dict:
-  out = {"jax": jax.__version__, "jaxlib": metadata.version("jaxlib"), "brax": brax.__version__}
-  for dist in ("mujoco", "mujoco-mjx", "flax", "optax"):
-    try:
-      out[dist] = metadata.version(dist)
-    except metadata.PackageNotFoundError:
-      out[dist] = None
-  return out
 
 
 def _peak_bytes():
@@ -327,7 +314,7 @@ def main(argv=None):
   seeds = tuple(scale["seeds"] if args.seeds is None else args.seeds)
   device = jax.devices()[0]
   header = {"device": f"{device.platform}: {device.device_kind} (x{jax.device_count()})",
-            "versions": _versions(), "python": platform.python_version(),
+            "versions": versions(), "python": platform.python_version(),
             "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
             "command": command_line(), "num_envs": args.num_envs,
             "scale": args.scale, "repeats": repeats, "backend": args.backend}

@@ -47,13 +47,11 @@ import platform
 import statistics
 import sys
 import time
-from importlib import metadata
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from _record import command_line  # benchmarks/ is on sys.path when run as a script
+from _record import command_line, versions  # benchmarks/ is on sys.path when run as a script
 from infomax import run as cli
 from infomax import sharding
 from infomax.envs.registry import ENV_NAMES
@@ -102,16 +100,6 @@ def _parse(argv=None):
   if bad:
     p.error(f"--devices {bad[0]} is invalid; allowed: 1 to {available} (the devices jax sees)")
   return args
-
-
-def _versions() -> dict:
-  out = {"jax": jax.__version__, "python": platform.python_version()}
-  for dist in ("jaxlib", "brax", "mujoco", "mujoco-mjx", "flax", "optax"):
-    try:
-      out[dist] = metadata.version(dist)
-    except metadata.PackageNotFoundError:
-      out[dist] = None
-  return out
 
 
 def default_settings(args) -> Settings:
@@ -209,7 +197,7 @@ def main(argv=None) -> int:
   device = jax.devices()[0]
   header = {"device": f"{device.platform}: {device.device_kind} (x{jax.device_count()})",
             "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-            "command": command_line(), "versions": _versions(),
+            "command": command_line(), "versions": {**versions(), "python": platform.python_version()},
             "settings": dataclasses.asdict(settings)}
   rows = []
   if args.json and os.path.exists(args.json):
