@@ -342,6 +342,23 @@ def _first_seeds(run: dict) -> list[tuple[int, int]]:
   return [tuple(p) for p in run.get("seed_runs", [(run.get("seed", 0), len(run["returns"]))])]
 
 
+# RunSpec fields that reach the run only through the resolved configs a record also holds
+# (``scale``: cycles and the label budget; ``query``: QueryConfig; ...), so two runs asked for
+# differently (a preset's default against the same value passed as ``--query``) are the same.
+_RESOLVED_SPEC = ("scale", "num_envs", "candidates", "eval_points", "query", "loop", "reward",
+                  "teacher")
+
+
+def _settings(config: dict | None) -> dict | None:
+  """What a run computed, from its recorded ``config``: the resolved configs, the env, scheme
+  and backend; not how they were asked for, nor the ``program`` line (which names the tag)."""
+  if config is None:
+    return None
+  out = {k: v for k, v in config.items() if k not in ("spec", "program")}
+  out["spec"] = {k: v for k, v in config.get("spec", {}).items() if k not in _RESOLVED_SPEC}
+  return out
+
+
 def append_seeds(mine: dict, other: dict, name: str) -> dict:
   """``mine`` with ``other``'s seeds appended: the same scheme and settings run again from
   another ``--seed`` (its keys are derived from that seed, so the runs are independent).
@@ -349,7 +366,7 @@ def append_seeds(mine: dict, other: dict, name: str) -> dict:
   Raises:
     SystemExit: where the settings, the checkpoints or the seeds' ranges differ.
   """
-  if mine.get("config") != other.get("config"):
+  if _settings(mine.get("config")) != _settings(other.get("config")):
     raise SystemExit(f"--merge-seeds: {name}: the two runs' settings differ; merge them as "
                      "separate runs (--merge) or rerun with the same options")
   if mine["labels"] != other["labels"] or mine["cycles"] != other["cycles"]:

@@ -160,3 +160,24 @@ def test_label_diagnostics_counts_ties_and_agreement_by_hand():
   assert diag.label_shares(mu, pred2, pred1, slice(0, 1)) == (0.0, 0.0)
   ties, agree = diag.label_shares(mu, pred1, pred2, slice(1, 2))
   assert ties == 1.0 and np.isnan(agree)
+
+
+def test_merge_seeds_compares_what_ran_not_how_it_was_asked():
+  def config(power_beta, spec_query, program="infogain's"):
+    return {"spec": {"env": "hopper", "scheme": "infogain", "scale": 0.5, "query": spec_query,
+                     "backend": "mjx"},
+            "cycles": 100, "query": {"scheme": "infogain", "power_beta": power_beta},
+            "program": program}
+  run = {"cycles": [0, 10], "wall_s": 1.0}
+  mine = {**_run([1.0, 2.0]), **run, "config": config(1.0, {"power_beta": 1.0}, "infogain@pow's")}
+  theirs = {**_run([3.0], seed=2), **run, "config": config(1.0, {})}   # the preset's default
+  merged = fig2.append_seeds(mine, theirs, "hopper infogain")
+  assert [r[1] for r in merged["returns"]] == [1.0, 2.0, 3.0]
+  assert merged["seed_runs"] == [[0, 2], [2, 1]]
+  other_rule = {**theirs, "config": config(None, {})}
+  with pytest.raises(SystemExit, match="settings differ"):
+    fig2.append_seeds(mine, other_rule, "hopper infogain")
+  other_backend = {**theirs, "config": {**theirs["config"],
+                                        "spec": {**theirs["config"]["spec"], "backend": "x"}}}
+  with pytest.raises(SystemExit, match="settings differ"):
+    fig2.append_seeds(mine, other_backend, "hopper infogain")
