@@ -343,15 +343,17 @@ def _first_seeds(run: dict) -> list[tuple[int, int]]:
 
 
 # RunSpec fields that reach the run only through the resolved configs a record also holds
-# (``scale``: cycles and the label budget; ``query``: QueryConfig; ...), so two runs asked for
-# differently (a preset's default against the same value passed as ``--query``) are the same.
-_RESOLVED_SPEC = ("scale", "num_envs", "candidates", "eval_points", "query", "loop", "reward",
-                  "teacher")
+# (``scale``: cycles and the label budget; ``query``: QueryConfig; ``scheme``: the query's
+# scheme and the reward model; ...), so two runs asked for differently are the same: a preset's
+# default against the same value passed as ``--query``, or the random twins of two schemes
+# (``--with-random``), whose spec names the scheme they ran beside.
+_RESOLVED_SPEC = ("scheme", "scale", "num_envs", "candidates", "eval_points", "query", "loop",
+                  "reward", "teacher")
 
 
 def _settings(config: dict | None) -> dict | None:
-  """What a run computed, from its recorded ``config``: the resolved configs, the env, scheme
-  and backend; not how they were asked for, nor the ``program`` line (which names the tag)."""
+  """What a run computed, from its recorded ``config``: the resolved configs, the env and the
+  backend; not how they were asked for, nor the ``program`` line (which names the tag)."""
   if config is None:
     return None
   out = {k: v for k, v in config.items() if k not in ("spec", "program")}

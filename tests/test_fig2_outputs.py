@@ -177,6 +177,14 @@ def test_merge_seeds_compares_what_ran_not_how_it_was_asked():
   other_rule = {**theirs, "config": config(None, {})}
   with pytest.raises(SystemExit, match="settings differ"):
     fig2.append_seeds(mine, other_rule, "hopper infogain")
+  # The random twin run beside another scheme: its spec names that scheme, its query is random.
+  def twin(scheme):
+    return {**_run([3.0], seed=2), **run, "config": {
+        **config(1.0, {}), "query": {"scheme": "random", "power_beta": 1.0},
+        "spec": {**config(1.0, {})["spec"], "scheme": scheme}}}
+
+  beside_ensemble = {**twin("ensemble"), "seed": 0, "returns": [[0.0, 1.0], [0.0, 2.0]]}
+  assert len(fig2.append_seeds(beside_ensemble, twin("bald"), "random@ens")["returns"]) == 3
   other_backend = {**theirs, "config": {**theirs["config"],
                                         "spec": {**theirs["config"]["spec"], "backend": "x"}}}
   with pytest.raises(SystemExit, match="settings differ"):
