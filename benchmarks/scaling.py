@@ -197,7 +197,8 @@ def main(argv=None) -> int:
   device = jax.devices()[0]
   header = {"device": f"{device.platform}: {device.device_kind} (x{jax.device_count()})",
             "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-            "command": command_line(), "versions": {**versions(), "python": platform.python_version()},
+            "command": command_line(),
+            "versions": {**versions(), "python": platform.python_version()},
             "settings": dataclasses.asdict(settings)}
   rows = []
   if args.json and os.path.exists(args.json):
