@@ -1,0 +1,148 @@
+"""Pool a rule's per-seed differences from its random twin over several Figure 2 folders.
+
+A rule and its twin (``fig2_labels_vs_return.py --with-random``) are paired within one program:
+seed k of both starts from the same policy, environments and keys. Folders that ran the same
+seed numbers on different devices (a GPU's seed k is not the CPU's seed k: other rounding,
+which PPO amplifies) cannot be merged into one run (``--merge-seeds`` wants disjoint seeds), but
+each folder's pairs are still pairs. This pools their differences, rule minus baseline: per
+budget the mean, the paired 95% t interval (``common.paired_diff``), Wilcoxon's signed-rank p
+and the seeds ahead and behind, for each folder and for all of them.
+
+    python experiments/pool_pairs.py --env hopper --pair bald@ens:random@ens \\
+      experiments/results/fig2_hopper_baldens_twin_cpu_60 experiments/results/fig2_gpu_baldens
+
+prints the table and, with ``--out DIR``, writes ``DIR/pool.md`` and ``DIR/pool.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from typing import NamedTuple
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import common  # noqa: E402
+
+
+class Pooled(NamedTuple):
+  """Rule minus baseline at each budget after the first label, over the pooled pairs.
+
+  labels: [B] the budgets; n: pairs; mean, lo, hi: [B] the mean difference and its paired t
+  interval; wilcoxon_p: [B] two-sided signed-rank p (nan where every difference is 0, e.g. the
+  presets' random rounds); ahead, behind: [B] seeds with a difference > 0 and < 0.
+  """
+  labels: list
+  n: int
+  mean: np.ndarray
+  lo: np.ndarray
+  hi: np.ndarray
+  wilcoxon_p: np.ndarray
+  ahead: np.ndarray
+  behind: np.ndarray
+
+
+def folder_diffs(folder: str, env: str, rule: str, base: str) -> tuple[list, np.ndarray]:
+  """The labels [B + 1] and per-seed differences rule - base [S, B + 1] of one folder's
+  ``fig2.json``. Raises ValueError naming what is missing, or where the two runs are not the
+  same seeds (they would not be pairs)."""
+  path = os.path.join(folder, "fig2.json")
+  if not os.path.exists(path):
+    raise ValueError(f"{folder}: no fig2.json there")
+  with open(path) as f:
+    envs = json.load(f)["envs"]
+  if env not in envs:
+    raise ValueError(f"{folder}: no env {env!r}; it has {sorted(envs)}")
+  schemes = envs[env]["schemes"]
+  for name in (rule, base):
+    if name not in schemes:
+      raise ValueError(f"{folder}: {env} has no run {name!r}; it has {sorted(schemes)}")
+  a, b = schemes[rule], schemes[base]
+  ra, rb = np.asarray(a["returns"], np.float64), np.asarray(b["returns"], np.float64)
+  same = (common.same_seeds(ra, rb, a.get("seed", 0), b.get("seed", 0))
+          and a.get("seed_runs") == b.get("seed_runs") and a["labels"] == b["labels"])
+  if not same:
+    raise ValueError(f"{folder}: {env} {rule} and {base} did not run the same seeds "
+                     f"(first seed {a.get('seed', 0)} and {b.get('seed', 0)}, "
+                     f"{ra.shape[0]} and {rb.shape[0]} seeds): they are not pairs")
+  return list(a["labels"]), ra - rb
+
+
+def pool(diffs: list[np.ndarray], labels: list) -> Pooled:
+  """Pools per-seed differences [S_i, B + 1] (column 0: before any label, dropped)."""
+  from scipy import stats
+
+  d = np.concatenate([x[:, 1:] for x in diffs], axis=0)
+  mean, lo, hi = common.paired_diff(d, np.zeros_like(d))
+  p = np.array([stats.wilcoxon(col).pvalue if np.any(col != 0) else np.nan for col in d.T])
+  return Pooled(list(labels[1:]), d.shape[0], mean, lo, hi, p, (d > 0).sum(0), (d < 0).sum(0))
+
+
+def _row(name: str, r: Pooled) -> list[str]:
+  p = ["-" if np.isnan(x) else f"{x:.3f}" for x in r.wilcoxon_p]
+  return [f"| {name}, mean ({r.n} pairs) | " + " | ".join(f"{x:+.1f}" for x in r.mean) + " |",
+          f"| paired t | " + " | ".join(f"{lo:+.0f}..{hi:+.0f}" for lo, hi in zip(r.lo, r.hi))
+          + " |",
+          "| Wilcoxon p | " + " | ".join(p) + " |",
+          "| seeds ahead / behind | "
+          + " | ".join(f"{a} / {b}" for a, b in zip(r.ahead, r.behind)) + " |"]
+
+
+def table_markdown(env: str, rule: str, base: str, per_folder: dict[str, Pooled],
+                   pooled: Pooled) -> str:
+  """The table: each folder's rows, then the pooled rows."""
+  head = f"| {env}: {rule} - {base}, labels | " + " | ".join(map(str, pooled.labels)) + " |"
+  lines = [head, "|---|" + "---|" * len(pooled.labels)]
+  if len(per_folder) > 1:
+    for folder, r in per_folder.items():
+      lines += _row(folder, r)
+  lines += _row("pooled", pooled)
+  return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+  parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  parser.add_argument("folders", nargs="+", metavar="DIR", help="folders with a fig2.json each")
+  parser.add_argument("--env", required=True, help="env of the runs, e.g. hopper")
+  parser.add_argument("--pair", required=True, metavar="RULE:BASELINE",
+                      help="the rule and its baseline, e.g. bald@ens:random@ens")
+  parser.add_argument("--out", help="write pool.md and pool.json here")
+  args = parser.parse_args(argv)
+  rule, sep, base = args.pair.partition(":")
+  if not sep or not rule or not base:
+    parser.error(f"--pair {args.pair!r}: want RULE:BASELINE, e.g. bald@ens:random@ens")
+  try:
+    parts = {f: folder_diffs(f, args.env, rule, base) for f in args.folders}
+  except ValueError as e:
+    parser.error(str(e))
+  labels = next(iter(parts.values()))[0]
+  for f, (lab, _) in parts.items():
+    if lab != labels:
+      parser.error(f"{f}: budgets {lab} differ from {args.folders[0]}'s {labels}; "
+                   "only runs of the same schedule pool")
+  per_folder = {f: pool([d], labels) for f, (_, d) in parts.items()}
+  pooled = pool([d for _, d in parts.values()], labels)
+  table = table_markdown(args.env, rule, base, per_folder, pooled)
+  print(table, end="")
+  if args.out:
+    os.makedirs(args.out, exist_ok=True)
+    with open(os.path.join(args.out, "pool.md"), "w") as f:
+      f.write(f"    python experiments/pool_pairs.py --env {args.env} --pair {args.pair} "
+              + " ".join(args.folders) + "\n\n" + table)
+    with open(os.path.join(args.out, "pool.json"), "w") as f:
+      json.dump({"env": args.env, "rule": rule, "baseline": base, "folders": args.folders,
+                 "per_folder": {k: _jsonable(v) for k, v in per_folder.items()},
+                 "pooled": _jsonable(pooled)}, f, indent=1)
+  return 0
+
+
+def _jsonable(r: Pooled) -> dict:
+  return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r._asdict().items()}
+
+
+if __name__ == "__main__":
+  sys.exit(main())

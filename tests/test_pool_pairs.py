@@ -1,0 +1,67 @@
+"""experiments/pool_pairs.py: pooling per-seed differences over folders, on results by hand."""
+
+import json
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
+
+import pool_pairs  # noqa: E402
+
+
+def _folder(path, rule_finals, base_finals, labels=(0, 50), seed=0):
+  # Column 0 before any label (every seed 0), then one budget.
+  def run(finals):
+    return {"labels": list(labels), "seed": seed, "seed_runs": [[seed, len(finals)]],
+            "returns": [[0.0] + [f] * (len(labels) - 1) for f in finals]}
+  os.makedirs(path, exist_ok=True)
+  with open(os.path.join(path, "fig2.json"), "w") as f:
+    json.dump({"envs": {"hopper": {"schemes": {"bald@ens": run(rule_finals),
+                                               "random@ens": run(base_finals)}}}}, f)
+  return str(path)
+
+
+def test_pooled_differences_match_a_hand_computed_t_interval_and_exact_wilcoxon(tmp_path):
+  a = _folder(tmp_path / "cpu", [11.0, 12.0, 13.0], [10.0, 10.0, 10.0])  # differences 1, 2, 3
+  b = _folder(tmp_path / "gpu", [13.0, 14.0], [10.0, 10.0])              # differences 3, 4
+  parts = [pool_pairs.folder_diffs(f, "hopper", "bald@ens", "random@ens") for f in (a, b)]
+  r = pool_pairs.pool([d for _, d in parts], parts[0][0])
+  # Differences 1, 2, 3, 3, 4: mean 2.6, sd sqrt(1.3), t(0.975, 4) = 2.776445.
+  half = 2.776445 * np.sqrt(1.3) / np.sqrt(5.0)
+  assert (r.labels, r.n) == ([50], 5)
+  assert r.mean[0] == pytest.approx(2.6)
+  assert (r.lo[0], r.hi[0]) == (pytest.approx(2.6 - half, abs=1e-5),
+                                pytest.approx(2.6 + half, abs=1e-5))
+  # Five positive differences: the exact two-sided signed-rank p is 2 / 2^5.
+  assert r.wilcoxon_p[0] == pytest.approx(2 / 32)
+  assert (r.ahead[0], r.behind[0]) == (5, 0)
+
+
+def test_all_zero_differences_give_no_p_and_the_cli_writes_its_table(tmp_path, capsys):
+  a = _folder(tmp_path / "a", [5.0, 6.0], [5.0, 6.0])
+  b = _folder(tmp_path / "b", [7.0, 8.0], [7.0, 8.0])
+  out = tmp_path / "out"
+  assert pool_pairs.main([a, b, "--env", "hopper", "--pair", "bald@ens:random@ens",
+                          "--out", str(out)]) == 0
+  printed = capsys.readouterr().out
+  assert "| pooled, mean (4 pairs) | +0.0 |" in printed and "| Wilcoxon p | - |" in printed
+  saved = json.loads((out / "pool.json").read_text())
+  assert saved["pooled"]["n"] == 4 and saved["pooled"]["ahead"] == [0]
+  assert printed in (out / "pool.md").read_text()
+
+
+def test_bad_input_names_the_value_and_what_is_there(tmp_path, capsys):
+  a = _folder(tmp_path / "a", [1.0, 2.0], [1.0, 1.0])
+  with pytest.raises(SystemExit):
+    pool_pairs.main([a, "--env", "hopper", "--pair", "bald@ens:random"])
+  assert "has no run 'random'; it has ['bald@ens', 'random@ens']" in capsys.readouterr().err
+  with pytest.raises(SystemExit):
+    pool_pairs.main([a, "--env", "hopper", "--pair", "bald@ens"])
+  assert "want RULE:BASELINE" in capsys.readouterr().err
+  b = _folder(tmp_path / "b", [1.0, 2.0], [1.0, 1.0], labels=(0, 40))
+  with pytest.raises(SystemExit):
+    pool_pairs.main([a, b, "--env", "hopper", "--pair", "bald@ens:random@ens"])
+  assert "budgets [0, 40] differ" in capsys.readouterr().err
