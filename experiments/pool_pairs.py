@@ -85,7 +85,7 @@ def pool(diffs: list[np.ndarray], labels: list) -> Pooled:
 def _row(name: str, r: Pooled) -> list[str]:
   p = ["-" if np.isnan(x) else f"{x:.3f}" for x in r.wilcoxon_p]
   return [f"| {name}, mean ({r.n} pairs) | " + " | ".join(f"{x:+.1f}" for x in r.mean) + " |",
-          f"| paired t | " + " | ".join(f"{lo:+.0f}..{hi:+.0f}" for lo, hi in zip(r.lo, r.hi))
+          "| paired t | " + " | ".join(f"{lo:+.0f}..{hi:+.0f}" for lo, hi in zip(r.lo, r.hi))
           + " |",
           "| Wilcoxon p | " + " | ".join(p) + " |",
           "| seeds ahead / behind | "
