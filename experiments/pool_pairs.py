@@ -5,7 +5,7 @@ seed k of both starts from the same policy, environments and keys. Folders that 
 seed numbers on different devices (a GPU's seed k is not the CPU's seed k: other rounding,
 which PPO amplifies) cannot be merged into one run (``--merge-seeds`` wants disjoint seeds), but
 each folder's pairs are still pairs. This pools their differences, rule minus baseline: per
-budget the mean, the paired 95% t interval (``common.paired_diff``), Wilcoxon's signed-rank p
+budget the mean, the paired 95% t interval (``common.t_interval`` of the differences), Wilcoxon's signed-rank p
 and the seeds ahead and behind, for each folder and for all of them.
 
     python experiments/pool_pairs.py --env hopper --pair bald@ens:random@ens \\
@@ -77,7 +77,7 @@ def pool(diffs: list[np.ndarray], labels: list) -> Pooled:
   from scipy import stats
 
   d = np.concatenate([x[:, 1:] for x in diffs], axis=0)
-  mean, lo, hi = common.paired_diff(d, np.zeros_like(d))
+  mean, lo, hi = common.t_interval(d)  # The paired interval: that of the differences.
   p = np.array([stats.wilcoxon(col).pvalue if np.any(col != 0) else np.nan for col in d.T])
   return Pooled(list(labels[1:]), d.shape[0], mean, lo, hi, p, (d > 0).sum(0), (d < 0).sum(0))
 
