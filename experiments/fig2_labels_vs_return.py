@@ -314,7 +314,9 @@ def plot_diff(results: dict, path: str) -> bool:
     ax.set_ylabel("difference of mean true return")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="best")
-  fig.suptitle("Rule minus its random baseline: mean difference over seeds, 95% interval",
+  # One panel (4.6 in) is narrower than the title on one line: break it there.
+  sep = "\n" if len(envs) == 1 else " "
+  fig.suptitle(f"Rule minus its random baseline:{sep}mean difference over seeds, 95% interval",
                fontsize=10)
   fig.tight_layout()
   fig.savefig(path, dpi=120)
