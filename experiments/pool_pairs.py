@@ -12,6 +12,14 @@ and the seeds ahead and behind, for each folder and for all of them.
       experiments/results/fig2_hopper_baldens_twin_cpu_60 experiments/results/fig2_gpu_baldens
 
 prints the table and, with ``--out DIR``, writes ``DIR/pool.md`` and ``DIR/pool.json``.
+
+``--modes R [R ...]`` adds, for each return threshold R, the split of the pooled pairs at the
+last budget by which arms' final returns pass R (the rule only, the baseline only, both,
+neither), a two-sided sign test of the two discordant counts, the discordant pairs' share of
+the sum of squared differences, and the paired mean, t interval and Wilcoxon p of the pairs
+where neither passes. On hopper a few runs of either arm reach a hopping gait (final return
+far above the rest); this says whether a rule makes that more likely, and how it does within
+the common mode. The thresholds are the user's choice, so such a split is descriptive.
 """
 
 from __future__ import annotations
@@ -46,10 +54,67 @@ class Pooled(NamedTuple):
   behind: np.ndarray
 
 
-def folder_diffs(folder: str, env: str, rule: str, base: str) -> tuple[list, np.ndarray]:
-  """The labels [B + 1] and per-seed differences rule - base [S, B + 1] of one folder's
-  ``fig2.json``. Raises ValueError naming what is missing, or where the two runs are not the
-  same seeds (they would not be pairs)."""
+class Modes(NamedTuple):
+  """The pairs split at a final-return threshold (see ``modes``).
+
+  rule_only, base_only, both, neither: pairs whose final return passes ``threshold`` in that
+  arm only, in both, in neither; sign_p: two-sided binomial p of rule_only against base_only;
+  discordant_share: the discordant pairs' share of the sum of squared differences;
+  neither_mean, neither_lo, neither_hi, neither_wilcoxon_p: the paired mean difference, its t
+  interval and the signed-rank p over the ``neither`` pairs (nan where fewer than 2).
+  """
+  threshold: float
+  rule_only: int
+  base_only: int
+  both: int
+  neither: int
+  sign_p: float
+  discordant_share: float
+  neither_mean: float
+  neither_lo: float
+  neither_hi: float
+  neither_wilcoxon_p: float
+
+
+def modes(rule_final: np.ndarray, base_final: np.ndarray, threshold: float) -> Modes:
+  """Splits pairs of final returns [S] (rule, baseline) at ``threshold`` (a return > it
+  passes)."""
+  from scipy import stats
+
+  a, b = rule_final > threshold, base_final > threshold
+  d = rule_final - base_final
+  disc = a ^ b
+  n_a, n_b = int((a & ~b).sum()), int((~a & b).sum())
+  sign_p = stats.binomtest(n_a, n_a + n_b).pvalue if n_a + n_b else float("nan")
+  ss = float((d ** 2).sum())
+  share = float((d[disc] ** 2).sum()) / ss if ss else float("nan")
+  rest = d[~a & ~b]
+  if rest.size >= 2:
+    mean, lo, hi = (float(x) for x in common.t_interval(rest))
+    wp = float(stats.wilcoxon(rest).pvalue) if np.any(rest != 0) else float("nan")
+  else:
+    mean = lo = hi = wp = float("nan")
+  return Modes(float(threshold), n_a, n_b, int((a & b).sum()), int(rest.size), float(sign_p),
+               share, mean, lo, hi, wp)
+
+
+def modes_markdown(rule: str, base: str, label: int, rows: list[Modes]) -> str:
+  """One row per threshold."""
+  lines = [f"| final return > R at {label} labels: R | {rule} only | {base} only | sign test p "
+           "| both | neither | discordant share of squares | neither: mean (paired t) "
+           "| neither: Wilcoxon p |", "|---|---|---|---|---|---|---|---|---|"]
+  for m in rows:
+    lines.append(f"| {m.threshold:g} | {m.rule_only} | {m.base_only} | {m.sign_p:.2f} | {m.both} "
+                 f"| {m.neither} | {m.discordant_share:.2f} | {m.neither_mean:+.1f} "
+                 f"({m.neither_lo:+.0f}..{m.neither_hi:+.0f}) | {m.neither_wilcoxon_p:.4f} |")
+  return "\n".join(lines) + "\n"
+
+
+def folder_runs(folder: str, env: str, rule: str,
+                base: str) -> tuple[list, np.ndarray, np.ndarray]:
+  """The labels [B + 1] and the per-seed returns [S, B + 1] of the rule and of the baseline of
+  one folder's ``fig2.json``. Raises ValueError naming what is missing, or where the two runs
+  are not the same seeds (they would not be pairs)."""
   path = os.path.join(folder, "fig2.json")
   if not os.path.exists(path):
     raise ValueError(f"{folder}: no fig2.json there")
@@ -69,7 +134,14 @@ def folder_diffs(folder: str, env: str, rule: str, base: str) -> tuple[list, np.
     raise ValueError(f"{folder}: {env} {rule} and {base} did not run the same seeds "
                      f"(first seed {a.get('seed', 0)} and {b.get('seed', 0)}, "
                      f"{ra.shape[0]} and {rb.shape[0]} seeds): they are not pairs")
-  return list(a["labels"]), ra - rb
+  return list(a["labels"]), ra, rb
+
+
+def folder_diffs(folder: str, env: str, rule: str, base: str) -> tuple[list, np.ndarray]:
+  """The labels [B + 1] and per-seed differences rule - base [S, B + 1] of one folder
+  (``folder_runs``)."""
+  labels, ra, rb = folder_runs(folder, env, rule, base)
+  return labels, ra - rb
 
 
 def pool(diffs: list[np.ndarray], labels: list) -> Pooled:
@@ -111,14 +183,17 @@ def main(argv=None) -> int:
   parser.add_argument("--pair", required=True, metavar="RULE:BASELINE",
                       help="the rule and its baseline, e.g. bald@ens:random@ens")
   parser.add_argument("--out", help="write pool.md and pool.json here")
+  parser.add_argument("--modes", nargs="+", type=float, default=[], metavar="R",
+                      help="also split the pairs at these final-return thresholds")
   args = parser.parse_args(argv)
   rule, sep, base = args.pair.partition(":")
   if not sep or not rule or not base:
     parser.error(f"--pair {args.pair!r}: want RULE:BASELINE, e.g. bald@ens:random@ens")
   try:
-    parts = {f: folder_diffs(f, args.env, rule, base) for f in args.folders}
+    runs = {f: folder_runs(f, args.env, rule, base) for f in args.folders}
   except ValueError as e:
     parser.error(str(e))
+  parts = {f: (lab, ra - rb) for f, (lab, ra, rb) in runs.items()}
   labels = next(iter(parts.values()))[0]
   for f, (lab, _) in parts.items():
     if lab != labels:
@@ -127,16 +202,23 @@ def main(argv=None) -> int:
   per_folder = {f: pool([d], labels) for f, (_, d) in parts.items()}
   pooled = pool([d for _, d in parts.values()], labels)
   table = table_markdown(args.env, rule, base, per_folder, pooled)
+  split = [modes(np.concatenate([ra[:, -1] for _, ra, _ in runs.values()]),
+                 np.concatenate([rb[:, -1] for _, _, rb in runs.values()]), r)
+           for r in args.modes]
+  if split:
+    table += "\n" + modes_markdown(rule, base, labels[-1], split)
   print(table, end="")
   if args.out:
+    modes_arg = f" --modes {' '.join(f'{r:g}' for r in args.modes)}" if args.modes else ""
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "pool.md"), "w") as f:
       f.write(f"    python experiments/pool_pairs.py --env {args.env} --pair {args.pair} "
-              + " ".join(args.folders) + "\n\n" + table)
+              + " ".join(args.folders) + modes_arg + "\n\n" + table)
     with open(os.path.join(args.out, "pool.json"), "w") as f:
       json.dump({"env": args.env, "rule": rule, "baseline": base, "folders": args.folders,
                  "per_folder": {k: _jsonable(v) for k, v in per_folder.items()},
-                 "pooled": _jsonable(pooled)}, f, indent=1)
+                 "pooled": _jsonable(pooled), "modes": [m._asdict() for m in split]}, f,
+                indent=1)
   return 0
 
 

@@ -65,3 +65,29 @@ def test_bad_input_names_the_value_and_what_is_there(tmp_path, capsys):
   with pytest.raises(SystemExit):
     pool_pairs.main([a, b, "--env", "hopper", "--pair", "bald@ens:random@ens"])
   assert "budgets [0, 40] differ" in capsys.readouterr().err
+
+
+def test_modes_split_matches_counts_and_statistics_by_hand(tmp_path, capsys):
+  rule = np.array([3000.0, 100.0, 3000.0, 110.0, 120.0])
+  base = np.array([100.0, 3000.0, 3000.0, 100.0, 100.0])
+  m = pool_pairs.modes(rule, base, 2000.0)
+  # Pair 0 passes in the rule only, pair 1 in the baseline only, pair 2 in both.
+  assert (m.rule_only, m.base_only, m.both, m.neither) == (1, 1, 1, 2)
+  assert m.sign_p == pytest.approx(1.0)  # 1 of 2 discordant pairs
+  # Differences 2900, -2900, 0, 10, 20: the discordant pairs hold 2 * 2900^2 of the squares.
+  assert m.discordant_share == pytest.approx(2 * 2900.0 ** 2 / (2 * 2900.0 ** 2 + 100 + 400))
+  # Neither: differences 10, 20; mean 15, sd sqrt(50), t(0.975, 1) = 12.7062; exact p 2 / 2^2.
+  half = 12.7062047 * np.sqrt(50.0) / np.sqrt(2.0)
+  assert m.neither_mean == pytest.approx(15.0)
+  assert (m.neither_lo, m.neither_hi) == (pytest.approx(15 - half, abs=1e-4),
+                                          pytest.approx(15 + half, abs=1e-4))
+  assert m.neither_wilcoxon_p == pytest.approx(0.5)
+  # The CLI pools the folders' last budget before splitting: 1 + 1 pairs pass in the rule only.
+  a = _folder(tmp_path / "a", [3000.0, 110.0], [100.0, 100.0])
+  b = _folder(tmp_path / "b", [3000.0, 120.0], [100.0, 100.0])
+  out = tmp_path / "out"
+  assert pool_pairs.main([a, b, "--env", "hopper", "--pair", "bald@ens:random@ens",
+                          "--modes", "2000", "--out", str(out)]) == 0
+  assert "| 2000 | 2 | 0 | 0.50 | 0 | 2 |" in capsys.readouterr().out
+  saved = json.loads((out / "pool.json").read_text())
+  assert saved["modes"][0]["rule_only"] == 2 and saved["modes"][0]["neither"] == 2
