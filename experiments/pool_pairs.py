@@ -17,7 +17,7 @@ prints the table and, with ``--out DIR``, writes ``DIR/pool.md`` and ``DIR/pool.
 last budget by which arms' final returns pass R (the rule only, the baseline only, both,
 neither), a two-sided sign test of the two discordant counts, the discordant pairs' share of
 the sum of squared differences, and the paired mean, t interval and Wilcoxon p of the pairs
-where neither passes. On hopper a few runs of either arm reach a hopping gait (final return
+where neither passes. On hopper a few runs of either arm reach a high-return mode (final return
 far above the rest); this says whether a rule makes that more likely, and how it does within
 the common mode. The thresholds are the user's choice, so such a split is descriptive.
 """
