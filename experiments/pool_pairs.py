@@ -20,6 +20,12 @@ the sum of squared differences, and the paired mean, t interval and Wilcoxon p o
 where neither passes. On hopper a few runs of either arm reach a high-return mode (final return
 far above the rest); this says whether a rule makes that more likely, and how it does within
 the common mode. The thresholds are the user's choice, so such a split is descriptive.
+
+``--reach`` adds the goal's label count over the pooled pairs: the first budget at which the
+rule's mean return reaches the baseline's final mean, and a paired bootstrap of it (pairs drawn
+with replacement, both arms together, ``--boot`` draws, seed 0): its 2.5-97.5 percentiles (a
+draw that never reaches it counts as past the last budget), the share of draws at or under half
+the baseline's labels, and the share that never reach it.
 """
 
 from __future__ import annotations
@@ -74,6 +80,56 @@ class Modes(NamedTuple):
   neither_lo: float
   neither_hi: float
   neither_wilcoxon_p: float
+
+
+class Reach(NamedTuple):
+  """Labels the rule needs to reach the baseline's final mean (see ``reach``).
+
+  target: the baseline's final mean; labels: the first budget where the rule's mean curve is at
+  or above it (None: never); lo, hi: the bootstrap's 2.5 and 97.5 percentiles (None: past the
+  last budget); at_half: share of draws reaching it at or under half the baseline's labels;
+  never: share of draws that never reach it; draws: the number of draws; base_labels: the first
+  budget where the baseline's own mean curve is at or above its final mean (on a flat or
+  falling curve it is early, and so is the rule's: the half-labels mark then says little).
+  """
+  target: float
+  labels: int | None
+  lo: int | None
+  hi: int | None
+  at_half: float
+  never: float
+  draws: int
+  base_labels: int
+
+
+def reach(labels: list, rule: np.ndarray, base: np.ndarray, draws: int = 10_000,
+          seed: int = 0) -> Reach:
+  """The first budget of ``labels`` [B + 1] at which the mean of ``rule`` [S, B + 1] reaches the
+  final mean of ``base`` [S, B + 1], and its paired bootstrap over the S pairs."""
+  lab = np.asarray(labels)
+  never = 10 ** 9  # Past every budget; exact as a float too.
+
+  def first(curves, targets):  # [D, B + 1], [D] -> [D] budgets (``never`` where none)
+    hit = curves >= targets[:, None]
+    return np.where(hit.any(1), lab[hit.argmax(1)], never)
+
+  point = first(rule.mean(0)[None], base[:, -1].mean()[None])[0]
+  idx = np.random.default_rng(seed).integers(0, rule.shape[0], (draws, rule.shape[0]))
+  got = first(rule[idx].mean(1), base[idx, -1].mean(1))
+  lo, hi = np.percentile(got, [2.5, 97.5], method="inverted_cdf")
+  as_int = lambda x: None if x >= never else int(x)  # noqa: E731
+  return Reach(float(base[:, -1].mean()), as_int(point), as_int(lo), as_int(hi),
+               float(np.mean(got <= lab[-1] / 2)), float(np.mean(got == never)), draws,
+               int(first(base.mean(0)[None], base[:, -1].mean()[None])[0]))
+
+
+def reach_markdown(rule: str, base: str, last: int, r: Reach) -> str:
+  """One line: the point, the interval and the shares."""
+  show = lambda x: f"past {last}" if x is None else str(x)  # noqa: E731
+  return (f"{rule} reaches {base}'s final mean ({r.target:.1f}) at {show(r.labels)} of {last} "
+          f"labels; paired bootstrap ({r.draws} draws) 95%: {show(r.lo)}..{show(r.hi)}; "
+          f"at or under half ({last / 2:g}): {r.at_half:.3f} of draws; never: {r.never:.3f}; "
+          f"{base} itself first reaches it at {r.base_labels}\n")
 
 
 def wilcoxon_p(d: np.ndarray) -> float:
@@ -190,6 +246,11 @@ def main(argv=None) -> int:
   parser.add_argument("--out", help="write pool.md and pool.json here")
   parser.add_argument("--modes", nargs="+", type=float, default=[], metavar="R",
                       help="also split the pairs at these final-return thresholds")
+  parser.add_argument("--reach", action="store_true",
+                      help="also bootstrap the labels the rule needs to reach the baseline's "
+                           "final mean")
+  parser.add_argument("--boot", type=int, default=10_000, metavar="N",
+                      help="bootstrap draws of --reach (default 10000)")
   args = parser.parse_args(argv)
   rule, sep, base = args.pair.partition(":")
   if not sep or not rule or not base:
@@ -212,9 +273,18 @@ def main(argv=None) -> int:
            for r in args.modes]
   if split:
     table += "\n" + modes_markdown(rule, base, labels[-1], split)
+  if args.boot < 1:
+    parser.error(f"--boot {args.boot}: want at least 1 draw")
+  reached = None
+  if args.reach:
+    reached = reach(labels, np.concatenate([ra for _, ra, _ in runs.values()]),
+                    np.concatenate([rb for _, _, rb in runs.values()]), args.boot)
+    table += "\n" + reach_markdown(rule, base, labels[-1], reached)
   print(table, end="")
   if args.out:
     modes_arg = f" --modes {' '.join(f'{r:g}' for r in args.modes)}" if args.modes else ""
+    if args.reach:
+      modes_arg += " --reach" + (f" --boot {args.boot}" if args.boot != 10_000 else "")
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "pool.md"), "w") as f:
       f.write(f"    python experiments/pool_pairs.py --env {args.env} --pair {args.pair} "
@@ -222,7 +292,8 @@ def main(argv=None) -> int:
     with open(os.path.join(args.out, "pool.json"), "w") as f:
       json.dump({"env": args.env, "rule": rule, "baseline": base, "folders": args.folders,
                  "per_folder": {k: _jsonable(v) for k, v in per_folder.items()},
-                 "pooled": _jsonable(pooled), "modes": [m._asdict() for m in split]}, f,
+                 "pooled": _jsonable(pooled), "modes": [m._asdict() for m in split],
+                 "reach": reached._asdict() if reached else None}, f,
                 indent=1)
   return 0
 

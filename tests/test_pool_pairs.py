@@ -91,3 +91,35 @@ def test_modes_split_matches_counts_and_statistics_by_hand(tmp_path, capsys):
   assert "| 2000 | 2 | 0 | 0.50 | 0 | 2 |" in capsys.readouterr().out
   saved = json.loads((out / "pool.json").read_text())
   assert saved["modes"][0]["rule_only"] == 2 and saved["modes"][0]["neither"] == 2
+
+
+def test_reach_point_and_bootstrap_shares_match_the_resamples_by_hand(tmp_path, capsys):
+  labels = [0, 50, 100]
+  rule = np.array([[0.0, 10.0, 20.0], [0.0, 10.0, 20.0]])
+  base = np.array([[0.0, 5.0, 10.0], [0.0, 5.0, 30.0]])
+  r = pool_pairs.reach(labels, rule, base, draws=20_000)
+  # Baseline's final mean 20: the rule's mean curve (0, 10, 20) reaches it at 100 labels.
+  assert (r.target, r.labels, r.base_labels) == (20.0, 100, 100)
+  # Resampling the two pairs: both first (target 10, reached at 50) 1/4, mixed (20, at 100)
+  # 1/2, both second (30, never) 1/4.
+  assert r.at_half == pytest.approx(0.25, abs=0.02)
+  assert r.never == pytest.approx(0.25, abs=0.02)
+  assert (r.lo, r.hi) == (50, None)
+  # Identical pairs: every draw is the point.
+  same = pool_pairs.reach(labels, rule, np.array([[0.0, 5.0, 10.0]] * 2), draws=100)
+  assert (same.labels, same.lo, same.hi, same.at_half, same.never) == (50, 50, 50, 1.0, 0.0)
+  # A falling baseline (final mean 5 after 8 at 50 labels) first reaches its own final at 50.
+  fall = pool_pairs.reach(labels, rule, np.array([[0.0, 8.0, 5.0]] * 2), draws=10)
+  assert (fall.labels, fall.base_labels) == (50, 50)
+  a = _folder(tmp_path / "a", [20.0, 20.0], [10.0, 30.0])  # one budget: reached at 50 of 50
+  out = tmp_path / "out"
+  assert pool_pairs.main([a, "--env", "hopper", "--pair", "bald@ens:random@ens", "--reach",
+                          "--boot", "200", "--out", str(out)]) == 0
+  assert "bald@ens reaches random@ens's final mean (20.0) at 50 of 50 labels" in (
+      capsys.readouterr().out)
+  saved = json.loads((out / "pool.json").read_text())
+  assert saved["reach"]["labels"] == 50 and saved["reach"]["draws"] == 200
+  assert "--reach --boot 200" in (out / "pool.md").read_text()
+  with pytest.raises(SystemExit):
+    pool_pairs.main([a, "--env", "hopper", "--pair", "bald@ens:random@ens", "--boot", "0"])
+  assert "--boot 0: want at least 1 draw" in capsys.readouterr().err
