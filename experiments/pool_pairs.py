@@ -113,14 +113,15 @@ def reach(labels: list, rule: np.ndarray, base: np.ndarray, draws: int = 10_000,
     hit = curves >= targets[:, None]
     return np.where(hit.any(1), lab[hit.argmax(1)], never)
 
-  point = first(rule.mean(0)[None], base[:, -1].mean()[None])[0]
+  base_curve = base.mean(0)
+  target = float(base_curve[-1])
   idx = np.random.default_rng(seed).integers(0, rule.shape[0], (draws, rule.shape[0]))
   got = first(rule[idx].mean(1), base[idx, -1].mean(1))
   lo, hi = np.percentile(got, [2.5, 97.5], method="inverted_cdf")
   as_int = lambda x: None if x >= never else int(x)  # noqa: E731
-  return Reach(float(base[:, -1].mean()), as_int(point), as_int(lo), as_int(hi),
-               float(np.mean(got <= lab[-1] / 2)), float(np.mean(got == never)), draws,
-               int(first(base.mean(0)[None], base[:, -1].mean()[None])[0]))
+  return Reach(target, common.labels_to_reach(lab, rule.mean(0), target), as_int(lo),
+               as_int(hi), float(np.mean(got <= lab[-1] / 2)), float(np.mean(got == never)),
+               draws, common.labels_to_reach(lab, base_curve, target))
 
 
 def reach_markdown(rule: str, base: str, last: int, r: Reach) -> str:
@@ -255,6 +256,8 @@ def main(argv=None) -> int:
   rule, sep, base = args.pair.partition(":")
   if not sep or not rule or not base:
     parser.error(f"--pair {args.pair!r}: want RULE:BASELINE, e.g. bald@ens:random@ens")
+  if args.boot < 1:
+    parser.error(f"--boot {args.boot}: want at least 1 draw")
   try:
     runs = {f: folder_runs(f, args.env, rule, base) for f in args.folders}
   except ValueError as e:
@@ -273,8 +276,6 @@ def main(argv=None) -> int:
            for r in args.modes]
   if split:
     table += "\n" + modes_markdown(rule, base, labels[-1], split)
-  if args.boot < 1:
-    parser.error(f"--boot {args.boot}: want at least 1 draw")
   reached = None
   if args.reach:
     reached = reach(labels, np.concatenate([ra for _, ra, _ in runs.values()]),
@@ -282,13 +283,14 @@ def main(argv=None) -> int:
     table += "\n" + reach_markdown(rule, base, labels[-1], reached)
   print(table, end="")
   if args.out:
-    modes_arg = f" --modes {' '.join(f'{r:g}' for r in args.modes)}" if args.modes else ""
+    extra = f" --modes {' '.join(f'{r:g}' for r in args.modes)}" if args.modes else ""
     if args.reach:
-      modes_arg += " --reach" + (f" --boot {args.boot}" if args.boot != 10_000 else "")
+      extra += " --reach" + (f" --boot {args.boot}"
+                             if args.boot != parser.get_default("boot") else "")
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "pool.md"), "w") as f:
       f.write(f"    python experiments/pool_pairs.py --env {args.env} --pair {args.pair} "
-              + " ".join(args.folders) + modes_arg + "\n\n" + table)
+              + " ".join(args.folders) + extra + "\n\n" + table)
     with open(os.path.join(args.out, "pool.json"), "w") as f:
       json.dump({"env": args.env, "rule": rule, "baseline": base, "folders": args.folders,
                  "per_folder": {k: _jsonable(v) for k, v in per_folder.items()},
