@@ -18,7 +18,11 @@ budget token of its tag left out (``infogain@lap+n25`` is ``infogain@lap``; an u
 ``SCHEME@MODEL``, e.g. ``random@bnn``), its x the run's ``label_budget``, its y the mean over seeds of the last checkpoint's return with
 a 95% t interval. Where two groups differ only in the scheme (infogain or bald or epig against
 random, with the same tag or its longest prefix) and ran the same seeds, the table adds the
-paired 95% interval of the difference.
+paired 95% interval of the difference. Where a rule's baseline (random with its tag; random@ens
+for the ensemble's disagreement) also ran at twice a rule's budget, a second table sets the
+rule at N against the baseline at 2N: the goal's half-the-labels mark on this axis, with
+Welch's interval, the Mann-Whitney p and, on the seeds both ran, the paired interval and
+Wilcoxon's p.
 Writes ``DIR/budgets.json``, ``DIR/budgets.md`` and ``DIR/budgets.png``.
 """
 
@@ -83,17 +87,77 @@ def collect(env: str, dirs: list[str]) -> dict:
       if budget in slot:
         raise SystemExit(f"two runs of {group} at {budget} labels: {slot[budget]['source']} and "
                          f"{d}:{name}; pick one with --runs DIR:NAME,...")
-      slot[budget] = {"returns": np.asarray(run["returns"])[:, -1].tolist(),
-                      "seed": run.get("seed", 0), "source": f"{d}:{name}"}
+      finals = np.asarray(run["returns"])[:, -1]
+      slot[budget] = {"returns": finals.tolist(), "seed": run.get("seed", 0),
+                      "seeds": run_seeds(run, len(finals)), "source": f"{d}:{name}"}
   return {"groups": groups, "ppo": ppo}
+
+
+def run_seeds(run: dict, n: int) -> list[int]:
+  """The seeds of a run's ``n`` rows: its ``seed_runs`` ([[first, count], ...], for runs merged
+  with ``--merge-seeds``) in order, else ``seed, seed + 1, ...``."""
+  if run.get("seed_runs"):
+    seeds = [s for first, count in run["seed_runs"] for s in range(first, first + count)]
+  else:
+    seeds = list(range(run.get("seed", 0), run.get("seed", 0) + n))
+  if len(seeds) != n:
+    raise SystemExit(f"a run's seed_runs {run['seed_runs']} name {len(seeds)} seeds for its "
+                     f"{n} rows of returns")
+  return seeds
 
 
 def _baseline(group: str, groups: dict) -> str | None:
   """Random with the group's tag or its longest prefix (``infogain@lap+rr0`` against
-  ``random@lap``), for the information rules, as Figure 2's goal table pairs them."""
-  if group.partition("@")[0] not in ("infogain", "bald", "epig"):
+  ``random@lap``), for the information rules, as Figure 2's goal table pairs them; for the
+  ensemble's disagreement (``ensemble@ensemble``), random queries on the ensemble
+  (``random@ens``)."""
+  scheme = group.partition("@")[0]
+  if scheme == "ensemble":
+    return "random@ens" if "random@ens" in groups else None
+  if scheme not in ("infogain", "bald", "epig"):
     return None
   return common.tagged_random(group, groups)
+
+
+def half_budget_rows(res: dict) -> list[dict]:
+  """Each rule at budget N against its baseline at 2N, the goal's "random's final return with
+  at most half its labels" on the budget axis: both runs have the same env steps, so only the
+  labels differ. Per row: the rule's and the baseline's mean final return, the difference with
+  Welch's 95% interval and the Mann-Whitney two-sided p (unpaired: the runs are of two
+  programs), and on the seeds both ran (same seed: same initial states and keys up to the
+  budget), the paired mean, its 95% t interval and Wilcoxon's signed-rank p. ``baseline_at_n``
+  is the baseline's own mean at N (None where it did not run there): at or above its mean at
+  2N, the baseline's return does not grow with labels and the mark says nothing of the rule."""
+  from scipy import stats
+  groups, rows = res["groups"], []
+  for name in sorted(groups):
+    base = _baseline(name, groups)
+    if base is None:
+      continue
+    for b in sorted(groups[name]):
+      if 2 * b not in groups[base]:
+        continue
+      x, y = groups[name][b], groups[base][2 * b]
+      a, r = np.asarray(x["returns"]), np.asarray(y["returns"])
+      _, wlo, whi = common.welch_diff(a[:, None], r[:, None])
+      own = groups[base].get(b)
+      row = {"rule": name, "baseline": base, "budget": b, "rule_mean": float(a.mean()),
+             "baseline_mean": float(r.mean()),
+             "baseline_at_n": None if own is None else float(np.mean(own["returns"])),
+             "diff": float(a.mean() - r.mean()),
+             "welch": [float(wlo[0]), float(whi[0])], "n": [len(a), len(r)],
+             "mannwhitney_p": float(stats.mannwhitneyu(a, r).pvalue)}
+      ya, yr = dict(zip(x["seeds"], a)), dict(zip(y["seeds"], r))
+      shared = [s for s in y["seeds"] if s in ya]
+      if len(shared) >= 2:
+        d = np.array([ya[s] - yr[s] for s in shared])
+        m, lo, hi = common.t_interval(d[:, None])
+        row["paired"] = {"n": len(d), "mean": float(m[0]), "t": [float(lo[0]), float(hi[0])],
+                         "wilcoxon_p": (float(stats.wilcoxon(d).pvalue) if np.any(d != 0)
+                                        else float("nan")),
+                         "ahead": int((d > 0).sum()), "behind": int((d < 0).sum())}
+      rows.append(row)
+  return rows
 
 
 def table_markdown(res: dict) -> str:
@@ -133,6 +197,25 @@ def table_markdown(res: dict) -> str:
   if diffs:
     lines += ["", "| difference | N | mean | Welch 95% | paired 95% (same seeds) |",
               "|---|---|---|---|---|"] + diffs
+  half = half_budget_rows(res)
+  if half:
+    lines += ["", "Half the labels on the budget axis: each rule at N against its baseline at 2N "
+              "(the same env steps; Welch and Mann-Whitney unpaired, the runs being of two "
+              "programs; paired on the seeds both ran). Where the baseline at N is already at "
+              "or above its own return at 2N, its return does not grow with labels there and "
+              "the row says nothing of the rule:", "",
+              "| rule at N | baseline at 2N | N | rule | baseline | baseline at N | difference | "
+              "Welch 95% | Mann-Whitney p | paired on common seeds: n, mean (95% t) | "
+              "Wilcoxon p | seeds ahead / behind |", "|---" * 12 + "|"]
+    for h in half:
+      p = h.get("paired")
+      pcells = (f"{p['n']}, {p['mean']:+.1f} ({p['t'][0]:+.1f}..{p['t'][1]:+.1f}) | "
+                f"{p['wilcoxon_p']:.3f} | {p['ahead']} / {p['behind']}") if p else "- | - | -"
+      lines.append(f"| {h['rule']} ({h['n'][0]} seeds) | {h['baseline']} ({h['n'][1]} seeds) | "
+                   f"{h['budget']} | {h['rule_mean']:.1f} | {h['baseline_mean']:.1f} | "
+                   f"{'-' if h['baseline_at_n'] is None else format(h['baseline_at_n'], '.1f')} | "
+                   f"{h['diff']:+.1f} | {h['welch'][0]:+.1f}..{h['welch'][1]:+.1f} | "
+                   f"{h['mannwhitney_p']:.3f} | {pcells} |")
   return "\n".join(lines) + "\n"
 
 
@@ -193,6 +276,7 @@ def main(argv=None) -> int:
   if not res["groups"]:
     raise SystemExit(f"no finished {args.env} runs in {' '.join(args.runs)}")
   os.makedirs(args.out, exist_ok=True)
+  res["half_budget"] = half_budget_rows(res)
   with open(os.path.join(args.out, "budgets.json"), "w") as f:
     json.dump(res, f, indent=1)
   text = table_markdown(res)

@@ -68,3 +68,36 @@ def test_two_runs_of_one_group_at_one_budget_are_refused(tmp_path):
     label_budgets.collect("point_nav", [a, b])
   with pytest.raises(SystemExit, match="no run nope there"):
     label_budgets.collect("point_nav", [a + ":nope"])
+
+
+def test_half_budget_rows_set_the_rule_at_n_against_its_baseline_at_2n_by_hand(tmp_path):
+  # bald@ens at 25 (seeds 0-2) against random@ens at 50 (seeds 1-4, merged as [[1, 2], [3, 2]])
+  # and the ensemble's disagreement against random@ens too; random@ens at 25 is its own N row.
+  half = _run("bald", 25, [-30.0, -20.0, -10.0], model="ensemble")
+  base = _run("random", 50, [-24.0, -14.0, -20.0, -8.0], model="ensemble", seed=1)
+  base["seed_runs"] = [[1, 2], [3, 2]]
+  a = _folder(tmp_path, "a", {"bald@ens+n25": half, "random@ens+n50": base,
+                              "random@ens+n25": _run("random", 25, [-50.0, -40.0],
+                                                     model="ensemble"),
+                              "ensemble@n25": _run("ensemble", 25, [-1.0, -3.0],
+                                                   model="ensemble")})
+  res = label_budgets.collect("point_nav", [a])
+  assert res["groups"]["random@ens"][50]["seeds"] == [1, 2, 3, 4]
+  rows = {r["rule"]: r for r in label_budgets.half_budget_rows(res)}
+  assert sorted(rows) == ["bald@ens", "ensemble@ensemble"]
+  r = rows["bald@ens"]
+  assert (r["budget"], r["baseline"]) == (25, "random@ens")
+  assert r["rule_mean"] == pytest.approx(-20.0) and r["baseline_mean"] == pytest.approx(-16.5)
+  assert r["baseline_at_n"] == pytest.approx(-45.0) and r["diff"] == pytest.approx(-3.5)
+  # common seeds 1 and 2: bald -20, -10 against random -24, -14 -> differences 4, 4 (sd 0)
+  p = r["paired"]
+  assert (p["n"], p["mean"], p["ahead"], p["behind"]) == (2, pytest.approx(4.0), 2, 0)
+  assert rows["ensemble@ensemble"]["rule_mean"] == pytest.approx(-2.0)
+  assert "paired" not in rows["ensemble@ensemble"]     # one seed (1) in common: no interval
+  text = label_budgets.table_markdown(res)
+  line = [l for l in text.splitlines()
+          if l.startswith("| bald@ens (3 seeds) | random@ens (4 seeds) | 25 |")]
+  assert line and "| -20.0 | -16.5 | -45.0 | -3.5 |" in line[0]
+  # a rule with no baseline run at twice its budget gets no row
+  res["groups"]["random@ens"].pop(50)
+  assert label_budgets.half_budget_rows(res) == []
