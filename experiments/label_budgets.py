@@ -124,8 +124,8 @@ def half_budget_rows(res: dict) -> list[dict]:
   at most half its labels" on the budget axis: both runs have the same env steps, so only the
   labels differ. Per row: the rule's and the baseline's mean final return, the difference with
   Welch's 95% interval and the Mann-Whitney two-sided p (unpaired: the runs are of two
-  programs), and on the seeds both ran (same seed: same initial states and keys up to the
-  budget), the paired mean, its 95% t interval and Wilcoxon's signed-rank p. ``baseline_at_n``
+  programs), and on the seeds both ran (same seed: the same initial states and keys), the
+  paired mean, its 95% t interval and Wilcoxon's signed-rank p. ``baseline_at_n``
   is the baseline's own mean at N (None where it did not run there): at or above its mean at
   2N, the baseline's return does not grow with labels and the mark says nothing of the rule."""
   from scipy import stats
