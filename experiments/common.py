@@ -356,6 +356,13 @@ def paired_diff(a: np.ndarray, b: np.ndarray, level: float = 0.95):
   return d, d - half, d + half
 
 
+def wilcoxon_p(d: np.ndarray) -> float:
+  """Two-sided signed-rank p of differences [S]; nan where every difference is 0."""
+  from scipy import stats
+
+  return float(stats.wilcoxon(d).pvalue) if np.any(d != 0) else float("nan")
+
+
 def same_seeds(a: np.ndarray, b: np.ndarray, seed_a: int, seed_b: int) -> bool:
   """Whether two runs' per-seed results [S, ...] can be paired: the same seeds (first seed
   ``seed_a`` == ``seed_b``, same count) and more than one of them."""

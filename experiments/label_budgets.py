@@ -150,11 +150,11 @@ def half_budget_rows(res: dict) -> list[dict]:
       ya, yr = dict(zip(x["seeds"], a)), dict(zip(y["seeds"], r))
       shared = [s for s in y["seeds"] if s in ya]
       if len(shared) >= 2:
-        d = np.array([ya[s] - yr[s] for s in shared])
-        m, lo, hi = common.t_interval(d[:, None])
+        pa, pr = np.array([ya[s] for s in shared]), np.array([yr[s] for s in shared])
+        m, lo, hi = common.paired_diff(pa[:, None], pr[:, None])
+        d = pa - pr
         row["paired"] = {"n": len(d), "mean": float(m[0]), "t": [float(lo[0]), float(hi[0])],
-                         "wilcoxon_p": (float(stats.wilcoxon(d).pvalue) if np.any(d != 0)
-                                        else float("nan")),
+                         "wilcoxon_p": common.wilcoxon_p(d),
                          "ahead": int((d > 0).sum()), "behind": int((d < 0).sum())}
       rows.append(row)
   return rows

@@ -133,13 +133,6 @@ def reach_markdown(rule: str, base: str, last: int, r: Reach) -> str:
           f"{base} itself first reaches it at {r.base_labels}\n")
 
 
-def wilcoxon_p(d: np.ndarray) -> float:
-  """Two-sided signed-rank p of differences [S]; nan where every difference is 0."""
-  from scipy import stats
-
-  return float(stats.wilcoxon(d).pvalue) if np.any(d != 0) else float("nan")
-
-
 def modes(rule_final: np.ndarray, base_final: np.ndarray, threshold: float) -> Modes:
   """Splits pairs of final returns [S] (rule, baseline) at ``threshold`` (a return > it
   passes)."""
@@ -155,7 +148,7 @@ def modes(rule_final: np.ndarray, base_final: np.ndarray, threshold: float) -> M
   rest = d[~a & ~b]
   if rest.size >= 2:
     mean, lo, hi = (float(x) for x in common.t_interval(rest))
-    wp = wilcoxon_p(rest)
+    wp = common.wilcoxon_p(rest)
   else:
     mean = lo = hi = wp = float("nan")
   return Modes(float(threshold), n_a, n_b, int((a & b).sum()), int(rest.size), float(sign_p),
@@ -212,7 +205,7 @@ def pool(diffs: list[np.ndarray], labels: list) -> Pooled:
   """Pools per-seed differences [S_i, B + 1] (column 0: before any label, dropped)."""
   d = np.concatenate([x[:, 1:] for x in diffs], axis=0)
   mean, lo, hi = common.t_interval(d)  # The paired interval: that of the differences.
-  p = np.array([wilcoxon_p(col) for col in d.T])
+  p = np.array([common.wilcoxon_p(col) for col in d.T])
   return Pooled(list(labels[1:]), d.shape[0], mean, lo, hi, p, (d > 0).sum(0), (d < 0).sum(0))
 
 
