@@ -21,6 +21,12 @@ where neither passes. On hopper a few runs of either arm reach a high-return mod
 far above the rest); this says whether a rule makes that more likely, and how it does within
 the common mode. The thresholds are the user's choice, so such a split is descriptive.
 
+``--cut-short`` also pools a folder whose runs stopped early (``complete`` false in its
+``fig2.json``: a time limit cut them, the curves are saved to their last checkpoint) where its
+budgets are the first budgets of the others': each budget pools the pairs that reached it, and
+the table gives the pairs per budget. ``--modes`` and ``--reach``, which need every pair's last
+budget, then take only the folders that reached it.
+
 ``--reach`` adds the goal's label count over the pooled pairs: the first budget at which the
 rule's mean return reaches the baseline's final mean, and a paired bootstrap of it (pairs drawn
 with replacement, both arms together, ``--boot`` draws, seed 0): its 2.5-97.5 percentiles (a
@@ -48,7 +54,8 @@ class Pooled(NamedTuple):
 
   labels: [B] the budgets; n: pairs; mean, lo, hi: [B] the mean difference and its paired t
   interval; wilcoxon_p: [B] two-sided signed-rank p (nan where every difference is 0, e.g. the
-  presets' random rounds); ahead, behind: [B] seeds with a difference > 0 and < 0.
+  presets' random rounds); ahead, behind: [B] seeds with a difference > 0 and < 0; pairs: [B]
+  the pairs at each budget (all n, unless a cut-short folder stopped before it).
   """
   labels: list
   n: int
@@ -58,6 +65,7 @@ class Pooled(NamedTuple):
   wilcoxon_p: np.ndarray
   ahead: np.ndarray
   behind: np.ndarray
+  pairs: np.ndarray
 
 
 class Modes(NamedTuple):
@@ -194,6 +202,14 @@ def folder_runs(folder: str, env: str, rule: str,
   return list(a["labels"]), ra, rb
 
 
+def folder_complete(folder: str, env: str, rule: str, base: str) -> bool:
+  """Whether both runs of the pair in ``folder`` ran to their last checkpoint (``fig2.json``'s
+  ``complete``, true where absent: runs written before it was recorded ran to the end)."""
+  with open(os.path.join(folder, "fig2.json")) as f:
+    schemes = json.load(f)["envs"][env]["schemes"]
+  return schemes[rule].get("complete", True) and schemes[base].get("complete", True)
+
+
 def folder_diffs(folder: str, env: str, rule: str, base: str) -> tuple[list, np.ndarray]:
   """The labels [B + 1] and per-seed differences rule - base [S, B + 1] of one folder
   (``folder_runs``)."""
@@ -202,21 +218,34 @@ def folder_diffs(folder: str, env: str, rule: str, base: str) -> tuple[list, np.
 
 
 def pool(diffs: list[np.ndarray], labels: list) -> Pooled:
-  """Pools per-seed differences [S_i, B + 1] (column 0: before any label, dropped)."""
-  d = np.concatenate([x[:, 1:] for x in diffs], axis=0)
-  mean, lo, hi = common.t_interval(d)  # The paired interval: that of the differences.
-  p = np.array([common.wilcoxon_p(col) for col in d.T])
-  return Pooled(list(labels[1:]), d.shape[0], mean, lo, hi, p, (d > 0).sum(0), (d < 0).sum(0))
+  """Pools per-seed differences [S_i, B_i + 1] (column 0: before any label, dropped) at the
+  budgets ``labels`` [B + 1]; a part with B_i < B (cut short) counts at its first B_i budgets."""
+  cols = []
+  for j in range(1, len(labels)):
+    cols.append(np.concatenate([x[:, j] for x in diffs if x.shape[1] > j]))
+  stats = [common.t_interval(c[:, None]) for c in cols]
+  mean, lo, hi = (np.array([s[k][0] for s in stats]) for k in range(3))
+  p = np.array([common.wilcoxon_p(c) for c in cols])
+  return Pooled(list(labels[1:]), max(c.size for c in cols), mean, lo, hi, p,
+                np.array([(c > 0).sum() for c in cols]), np.array([(c < 0).sum() for c in cols]),
+                np.array([c.size for c in cols]))
 
 
-def _row(name: str, r: Pooled) -> list[str]:
+def _row(name: str, r: Pooled, width: int) -> list[str]:
+  """The rows of one pool; a cut-short one's end in ``width - B`` empty cells."""
   p = ["-" if np.isnan(x) else f"{x:.3f}" for x in r.wilcoxon_p]
-  return [f"| {name}, mean ({r.n} pairs) | " + " | ".join(f"{x:+.1f}" for x in r.mean) + " |",
+  ragged = r.pairs.min() != r.pairs.max()
+  n = f"{r.pairs.min()}-{r.pairs.max()}" if ragged else f"{r.n}"
+  rows = ["| pairs | " + " | ".join(map(str, r.pairs)) + " |"] if ragged else []
+  pad = " |" * (width - len(r.labels))
+  lines = [f"| {name}, mean ({n} pairs) | " + " | ".join(f"{x:+.1f}" for x in r.mean) + " |",
+          *rows,
           "| paired t | " + " | ".join(f"{lo:+.0f}..{hi:+.0f}" for lo, hi in zip(r.lo, r.hi))
           + " |",
           "| Wilcoxon p | " + " | ".join(p) + " |",
           "| seeds ahead / behind | "
           + " | ".join(f"{a} / {b}" for a, b in zip(r.ahead, r.behind)) + " |"]
+  return [line + pad for line in lines]
 
 
 def table_markdown(env: str, rule: str, base: str, per_folder: dict[str, Pooled],
@@ -226,8 +255,8 @@ def table_markdown(env: str, rule: str, base: str, per_folder: dict[str, Pooled]
   lines = [head, "|---|" + "---|" * len(pooled.labels)]
   if len(per_folder) > 1:
     for folder, r in per_folder.items():
-      lines += _row(folder, r)
-  lines += _row("pooled", pooled)
+      lines += _row(folder, r, len(pooled.labels))
+  lines += _row("pooled", pooled, len(pooled.labels))
   return "\n".join(lines) + "\n"
 
 
@@ -243,6 +272,9 @@ def main(argv=None) -> int:
   parser.add_argument("--reach", action="store_true",
                       help="also bootstrap the labels the rule needs to reach the baseline's "
                            "final mean")
+  parser.add_argument("--cut-short", action="store_true",
+                      help="also pool folders whose runs were cut short, at the budgets they "
+                           "reached (--modes and --reach take the folders that ran to the end)")
   parser.add_argument("--boot", type=int, default=10_000, metavar="N",
                       help="bootstrap draws of --reach (default 10000)")
   args = parser.parse_args(argv)
@@ -256,27 +288,40 @@ def main(argv=None) -> int:
   except ValueError as e:
     parser.error(str(e))
   parts = {f: (lab, ra - rb) for f, (lab, ra, rb) in runs.items()}
-  labels = next(iter(parts.values()))[0]
+  labels = max((lab for lab, _ in parts.values()), key=len)
   for f, (lab, _) in parts.items():
-    if lab != labels:
-      parser.error(f"{f}: budgets {lab} differ from {args.folders[0]}'s {labels}; "
-                   "only runs of the same schedule pool")
-  per_folder = {f: pool([d], labels) for f, (_, d) in parts.items()}
+    if lab == labels:
+      continue
+    cut = not folder_complete(f, args.env, rule, base) and lab == labels[:len(lab)]
+    if not cut:
+      parser.error(f"{f}: budgets {lab} differ from {labels}; only runs of the same schedule "
+                   "pool")
+    if not args.cut_short:
+      parser.error(f"{f}: its runs were cut short at {lab[-1]} labels (budgets {lab}, the "
+                   f"others' {labels}); pass --cut-short to pool it at the budgets it reached")
+  full = {f: run for f, run in runs.items()
+          if run[0] == labels and folder_complete(f, args.env, rule, base)}
+  if (args.modes or args.reach) and not full:
+    parser.error(f"--modes and --reach need a folder that ran to its last budget ({labels[-1]} "
+                 "labels); every folder here was cut short")
+  per_folder = {f: pool([d], lab) for f, (lab, d) in parts.items()}
   pooled = pool([d for _, d in parts.values()], labels)
   table = table_markdown(args.env, rule, base, per_folder, pooled)
-  split = [modes(np.concatenate([ra[:, -1] for _, ra, _ in runs.values()]),
-                 np.concatenate([rb[:, -1] for _, _, rb in runs.values()]), r)
+  split = [modes(np.concatenate([ra[:, -1] for _, ra, _ in full.values()]),
+                 np.concatenate([rb[:, -1] for _, _, rb in full.values()]), r)
            for r in args.modes]
   if split:
     table += "\n" + modes_markdown(rule, base, labels[-1], split)
   reached = None
   if args.reach:
-    reached = reach(labels, np.concatenate([ra for _, ra, _ in runs.values()]),
-                    np.concatenate([rb for _, _, rb in runs.values()]), args.boot)
+    reached = reach(labels, np.concatenate([ra for _, ra, _ in full.values()]),
+                    np.concatenate([rb for _, _, rb in full.values()]), args.boot)
     table += "\n" + reach_markdown(rule, base, labels[-1], reached)
   print(table, end="")
   if args.out:
     extra = f" --modes {' '.join(f'{r:g}' for r in args.modes)}" if args.modes else ""
+    if args.cut_short:
+      extra += " --cut-short"
     if args.reach:
       extra += " --reach" + (f" --boot {args.boot}"
                              if args.boot != parser.get_default("boot") else "")

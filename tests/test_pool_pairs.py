@@ -12,11 +12,12 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
 import pool_pairs  # noqa: E402
 
 
-def _folder(path, rule_finals, base_finals, labels=(0, 50), seed=0):
-  # Column 0 before any label (every seed 0), then one budget.
+def _folder(path, rule_finals, base_finals, labels=(0, 50), seed=0, complete=True):
+  # Column 0 before any label (every seed 0), then the budgets (each seed's one value).
   def run(finals):
     return {"labels": list(labels), "seed": seed, "seed_runs": [[seed, len(finals)]],
-            "returns": [[0.0] + [f] * (len(labels) - 1) for f in finals]}
+            "returns": [[0.0] + [f] * (len(labels) - 1) for f in finals],
+            "complete": complete}
   os.makedirs(path, exist_ok=True)
   with open(os.path.join(path, "fig2.json"), "w") as f:
     json.dump({"envs": {"hopper": {"schemes": {"bald@ens": run(rule_finals),
@@ -123,3 +124,37 @@ def test_reach_point_and_bootstrap_shares_match_the_resamples_by_hand(tmp_path, 
   with pytest.raises(SystemExit):
     pool_pairs.main([a, "--env", "hopper", "--pair", "bald@ens:random@ens", "--boot", "0"])
   assert "--boot 0: want at least 1 draw" in capsys.readouterr().err
+
+
+def test_cut_short_folder_pools_at_the_budgets_it_reached(tmp_path, capsys):
+  a = _folder(tmp_path / "a", [12.0, 13.0, 14.0], [10.0] * 3, labels=(0, 50, 100))  # d 2, 3, 4
+  b = _folder(tmp_path / "b", [11.0, 10.0], [10.0] * 2, labels=(0, 50), complete=False)  # 1, 0
+  parts = [pool_pairs.folder_diffs(f, "hopper", "bald@ens", "random@ens") for f in (a, b)]
+  r = pool_pairs.pool([d for _, d in parts], parts[0][0])
+  # 50 labels: differences 2, 3, 4, 1, 0 (mean 2); 100 labels: 2, 3, 4 only (mean 3).
+  assert r.labels == [50, 100] and r.n == 5 and r.pairs.tolist() == [5, 3]
+  assert r.mean.tolist() == pytest.approx([2.0, 3.0])
+  half = 4.302653 * 1.0 / np.sqrt(3.0)  # t(0.975, 2), sd 1 of 2, 3, 4
+  assert (r.lo[1], r.hi[1]) == (pytest.approx(3 - half, abs=1e-5), pytest.approx(3 + half, abs=1e-5))
+  assert (r.ahead.tolist(), r.behind.tolist()) == ([4, 3], [0, 0])
+  # Without the flag the CLI refuses, naming the folder and its last budget.
+  with pytest.raises(SystemExit):
+    pool_pairs.main([a, b, "--env", "hopper", "--pair", "bald@ens:random@ens"])
+  assert f"{b}: its runs were cut short at 50 labels" in capsys.readouterr().err
+  # With it: the pairs row, and the cut folder's rows padded to the header's columns; --reach
+  # takes only the complete folder (rule final 13 >= baseline final 10 at 50 labels).
+  assert pool_pairs.main([a, b, "--env", "hopper", "--pair", "bald@ens:random@ens", "--reach",
+                          "--boot", "10", "--cut-short"]) == 0
+  out = capsys.readouterr().out
+  assert "| pooled, mean (3-5 pairs) | +2.0 | +3.0 |" in out and "| pairs | 5 | 3 |" in out
+  assert f"| {b}, mean (2 pairs) | +0.5 | |" in out
+  assert "random@ens's final mean (10.0) at 50 of 100 labels" in out
+  # A complete folder of a shorter schedule is another schedule, not a cut run.
+  c = _folder(tmp_path / "c", [11.0, 10.0], [10.0] * 2, labels=(0, 50))
+  with pytest.raises(SystemExit):
+    pool_pairs.main([a, c, "--env", "hopper", "--pair", "bald@ens:random@ens", "--cut-short"])
+  assert "budgets [0, 50] differ from [0, 50, 100]" in capsys.readouterr().err
+  # Every folder cut short: nothing for --reach to take.
+  with pytest.raises(SystemExit):
+    pool_pairs.main([b, "--env", "hopper", "--pair", "bald@ens:random@ens", "--reach"])
+  assert "every folder here was cut short" in capsys.readouterr().err
