@@ -2,7 +2,10 @@
 device tool's 64 MiB: drop the packages a headless run never imports (GLFW, PyOpenGL, Flask and
 websockets, which only the viewers and the labelling page use) and rewrite the MuJoCo wheel
 without its viewers (``mujoco/experimental/``, ``_simulate``, ``_render_filament``), which
-neither MJX nor Brax imports (26.7 MB to 8.6 MB for mujoco 3.17.0).
+neither MJX nor Brax imports (26.7 MB to 8.6 MB for mujoco 3.17.0). Then it lists what the
+remaining wheels require (``Requires-Dist``, for CPython 3.12 on x86-64 Linux, no extras) that
+none of them provides: the GPU image must have those, or they go on ``gpu-wheels.sh``'s line
+(``tfp-nightly``'s ``decorator`` is one the image lacks).
 
 Usage: python experiments/slim_wheels.py [.whl]
 """
@@ -11,6 +14,7 @@ from __future__ import annotations
 
 import glob
 import os
+import re
 import sys
 import zipfile
 
@@ -40,6 +44,42 @@ def slim_mujoco(path: str) -> tuple[int, int]:
   return before, os.path.getsize(path)
 
 
+# The GPU machine's interpreter, for the requirements' markers.
+_TARGET = {"python_version": "3.12", "python_full_version": "3.12.3", "sys_platform": "linux",
+           "platform_system": "Linux", "platform_machine": "x86_64", "os_name": "posix",
+           "implementation_name": "cpython", "platform_python_implementation": "CPython",
+           "extra": ""}
+
+
+def _norm(name: str) -> str:
+  return re.sub(r"[-_.]+", "-", name).lower()
+
+
+def unmet_requirements(folder: str) -> dict[str, list[str]]:
+  """Requirements of the wheels in ``folder`` that no wheel there provides: {name: [the
+  distributions that require it]}, names normalised as pip does. A file that is not a readable
+  wheel is skipped."""
+  from packaging.requirements import Requirement
+
+  have, need = set(), {}
+  for path in sorted(glob.glob(os.path.join(folder, "*.whl"))):
+    dist = os.path.basename(path).split("-")[0]
+    have.add(_norm(dist))
+    try:
+      with zipfile.ZipFile(path) as z:
+        meta = next((n for n in z.namelist() if n.endswith(".dist-info/METADATA")), None)
+        text = z.read(meta).decode() if meta else ""
+    except zipfile.BadZipFile:
+      continue
+    for line in text.splitlines():
+      if not line.startswith("Requires-Dist:"):
+        continue
+      req = Requirement(line.split(":", 1)[1].strip())
+      if req.marker is None or req.marker.evaluate(_TARGET):
+        need.setdefault(_norm(req.name), set()).add(_norm(dist))
+  return {n: sorted(by) for n, by in sorted(need.items()) if n not in have}
+
+
 def main(argv=None) -> int:
   folder = ((argv if argv is not None else sys.argv[1:]) or [".whl"])[0]
   if not os.path.isdir(folder):
@@ -54,6 +94,12 @@ def main(argv=None) -> int:
       print(f"{os.path.basename(path)}: {before / 1e6:.1f} MB -> {after / 1e6:.1f} MB")
   total = sum(os.path.getsize(p) for p in glob.glob(os.path.join(folder, "*.whl")))
   print(f"{folder}: {total / 2**20:.1f} MiB")
+  dropped = {_norm(p.rstrip("-")) for p in DROP_PACKAGES}  # left out on purpose
+  unmet = {n: by for n, by in unmet_requirements(folder).items() if n not in dropped}
+  if unmet:
+    print("required, and in none of these wheels (the GPU image must have them, else add them "
+          "to gpu-wheels.sh's line): "
+          + ", ".join(f"{n} ({', '.join(by)})" for n, by in unmet.items()))
   return 0
 
 

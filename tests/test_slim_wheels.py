@@ -28,3 +28,26 @@ def test_drops_viewer_packages_and_mujocos_viewer_files_with_their_record_lines(
     assert sorted(z.namelist()) == sorted(keep + [record])
     lines = z.read(record).decode().split()
   assert [l.split(",")[0] for l in lines] == keep + [record]
+
+
+def _wheel(path, dist, requires):
+  with zipfile.ZipFile(path, "w") as z:
+    z.writestr(f"{dist}.dist-info/METADATA", "Metadata-Version: 2.1\nName: x\n"
+               + "".join(f"Requires-Dist: {r}\n" for r in requires))
+
+
+def test_lists_the_requirements_no_carried_wheel_provides(tmp_path, capsys):
+  _wheel(tmp_path / "tfp_nightly-0.26.0-py2.py3-none-any.whl", "tfp_nightly-0.26.0",
+         ["decorator", "numpy>=1.13.3", "six; python_version < '3'", "gast; extra == 'tf'",
+          "Dm_Tree>=0.1"])
+  _wheel(tmp_path / "numpy-2.0-cp312-cp312-linux_x86_64.whl", "numpy-2.0", [])
+  _wheel(tmp_path / "dm_tree-0.1.10-cp312-cp312-linux_x86_64.whl", "dm_tree-0.1.10",
+         ["wrapt>=1.11; python_version >= '3.10'", "glfw"])
+  # Markers are read for CPython 3.12 (six is for Python 2 only), extras are left out (gast),
+  # and names compare as pip normalises them (Dm_Tree is the dm_tree wheel).
+  assert slim_wheels.unmet_requirements(str(tmp_path)) == {
+      "decorator": ["tfp-nightly"], "glfw": ["dm-tree"], "wrapt": ["dm-tree"]}
+  assert slim_wheels.main([str(tmp_path)]) == 0
+  out = capsys.readouterr().out
+  # The viewers' packages, dropped on purpose, are not reported as missing.
+  assert "decorator (tfp-nightly), wrapt (dm-tree)" in out and "glfw" not in out
