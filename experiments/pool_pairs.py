@@ -223,8 +223,8 @@ def pool(diffs: list[np.ndarray], labels: list) -> Pooled:
   cols = []
   for j in range(1, len(labels)):
     cols.append(np.concatenate([x[:, j] for x in diffs if x.shape[1] > j]))
-  stats = [common.t_interval(c[:, None]) for c in cols]
-  mean, lo, hi = (np.array([s[k][0] for s in stats]) for k in range(3))
+  # The paired interval: that of the differences, one budget at a time.
+  mean, lo, hi = np.array([[v[0] for v in common.t_interval(c[:, None])] for c in cols]).T
   p = np.array([common.wilcoxon_p(c) for c in cols])
   return Pooled(list(labels[1:]), max(c.size for c in cols), mean, lo, hi, p,
                 np.array([(c > 0).sum() for c in cols]), np.array([(c < 0).sum() for c in cols]),
@@ -289,18 +289,18 @@ def main(argv=None) -> int:
     parser.error(str(e))
   parts = {f: (lab, ra - rb) for f, (lab, ra, rb) in runs.items()}
   labels = max((lab for lab, _ in parts.values()), key=len)
+  complete = {f: folder_complete(f, args.env, rule, base) for f in runs}
   for f, (lab, _) in parts.items():
     if lab == labels:
       continue
-    cut = not folder_complete(f, args.env, rule, base) and lab == labels[:len(lab)]
+    cut = not complete[f] and lab == labels[:len(lab)]
     if not cut:
       parser.error(f"{f}: budgets {lab} differ from {labels}; only runs of the same schedule "
                    "pool")
     if not args.cut_short:
       parser.error(f"{f}: its runs were cut short at {lab[-1]} labels (budgets {lab}, the "
                    f"others' {labels}); pass --cut-short to pool it at the budgets it reached")
-  full = {f: run for f, run in runs.items()
-          if run[0] == labels and folder_complete(f, args.env, rule, base)}
+  full = {f: run for f, run in runs.items() if run[0] == labels and complete[f]}
   if (args.modes or args.reach) and not full:
     parser.error(f"--modes and --reach need a folder that ran to its last budget ({labels[-1]} "
                  "labels); every folder here was cut short")

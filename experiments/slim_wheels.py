@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import glob
 import os
-import re
 import sys
 import zipfile
 
@@ -51,20 +50,17 @@ _TARGET = {"python_version": "3.12", "python_full_version": "3.12.3", "sys_platf
            "extra": ""}
 
 
-def _norm(name: str) -> str:
-  return re.sub(r"[-_.]+", "-", name).lower()
-
-
 def unmet_requirements(folder: str) -> dict[str, list[str]]:
   """Requirements of the wheels in ``folder`` that no wheel there provides: {name: [the
   distributions that require it]}, names normalised as pip does. A file that is not a readable
   wheel is skipped."""
   from packaging.requirements import Requirement
+  from packaging.utils import canonicalize_name
 
   have, need = set(), {}
   for path in sorted(glob.glob(os.path.join(folder, "*.whl"))):
     dist = os.path.basename(path).split("-")[0]
-    have.add(_norm(dist))
+    have.add(canonicalize_name(dist))
     try:
       with zipfile.ZipFile(path) as z:
         meta = next((n for n in z.namelist() if n.endswith(".dist-info/METADATA")), None)
@@ -76,7 +72,7 @@ def unmet_requirements(folder: str) -> dict[str, list[str]]:
         continue
       req = Requirement(line.split(":", 1)[1].strip())
       if req.marker is None or req.marker.evaluate(_TARGET):
-        need.setdefault(_norm(req.name), set()).add(_norm(dist))
+        need.setdefault(canonicalize_name(req.name), set()).add(canonicalize_name(dist))
   return {n: sorted(by) for n, by in sorted(need.items()) if n not in have}
 
 
@@ -94,7 +90,9 @@ def main(argv=None) -> int:
       print(f"{os.path.basename(path)}: {before / 1e6:.1f} MB -> {after / 1e6:.1f} MB")
   total = sum(os.path.getsize(p) for p in glob.glob(os.path.join(folder, "*.whl")))
   print(f"{folder}: {total / 2**20:.1f} MiB")
-  dropped = {_norm(p.rstrip("-")) for p in DROP_PACKAGES}  # left out on purpose
+  from packaging.utils import canonicalize_name
+
+  dropped = {canonicalize_name(p.rstrip("-")) for p in DROP_PACKAGES}  # left out on purpose
   unmet = {n: by for n, by in unmet_requirements(folder).items() if n not in dropped}
   if unmet:
     print("required, and in none of these wheels (the GPU image must have them, else add them "
