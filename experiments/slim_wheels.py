@@ -1,8 +1,10 @@
 """Shrink the wheels carried to a GPU machine (``.whl/``) so the working tree stays under the
 device tool's 64 MiB: drop the packages a headless run never imports (GLFW, PyOpenGL, Flask and
-websockets, which only the viewers and the labelling page use) and rewrite the MuJoCo wheel
+websockets, which only the viewers and the labelling page use), rewrite the MuJoCo wheel
 without its viewers (``mujoco/experimental/``, ``_simulate``, ``_render_filament``), which
-neither MJX nor Brax imports (26.7 MB to 8.6 MB for mujoco 3.17.0). Then it lists what the
+neither MJX nor Brax imports (26.7 MB to 8.6 MB for mujoco 3.17.0), and the MJX wheel without
+its test models (``mujoco/mjx/test_data/``, which only MJX's own tests load; 7.3 MB to 0.7 MB
+for mujoco-mjx 3.17.0). Then it lists what the
 remaining wheels require (``Requires-Dist``, for CPython 3.12 on x86-64 Linux, no extras) that
 none of them provides: the GPU image must have those, or they go on ``gpu-wheels.sh``'s line
 (``tfp-nightly``'s ``decorator`` is one the image lacks).
@@ -25,19 +27,27 @@ def _viewer_file(name: str) -> bool:
           or "/_render_filament." in name)
 
 
-def slim_mujoco(path: str) -> tuple[int, int]:
-  """Rewrite the wheel at ``path`` without MuJoCo's viewer files (their RECORD lines too).
-  Returns (bytes before, bytes after)."""
+def _mjx_test_file(name: str) -> bool:
+  return name.startswith("mujoco/mjx/test_data/")
+
+
+# Wheel file-name prefix -> the files its rewrite leaves out.
+SLIM = {"mujoco-": _viewer_file, "mujoco_mjx-": _mjx_test_file}
+
+
+def slim_wheel(path: str, drop) -> tuple[int, int]:
+  """Rewrite the wheel at ``path`` without the files for which ``drop(name)`` is true (their
+  RECORD lines too). Returns (bytes before, bytes after)."""
   before = os.path.getsize(path)
   tmp = path + ".tmp"
   with zipfile.ZipFile(path) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
     for info in zin.infolist():
-      if _viewer_file(info.filename):
+      if drop(info.filename):
         continue
       data = zin.read(info)
       if info.filename.endswith(".dist-info/RECORD"):
         lines = data.decode().splitlines()
-        data = ("\n".join(l for l in lines if not _viewer_file(l.split(",")[0])) + "\n").encode()
+        data = ("\n".join(l for l in lines if not drop(l.split(",")[0])) + "\n").encode()
       zout.writestr(info, data)
   os.replace(tmp, path)
   return before, os.path.getsize(path)
@@ -85,8 +95,8 @@ def main(argv=None) -> int:
     if name.startswith(DROP_PACKAGES):
       os.remove(path)
       print(f"dropped {os.path.basename(path)}")
-    elif name.startswith("mujoco-"):
-      before, after = slim_mujoco(path)
+    elif name.startswith(tuple(SLIM)):
+      before, after = slim_wheel(path, next(d for p, d in SLIM.items() if name.startswith(p)))
       print(f"{os.path.basename(path)}: {before / 1e6:.1f} MB -> {after / 1e6:.1f} MB")
   total = sum(os.path.getsize(p) for p in glob.glob(os.path.join(folder, "*.whl")))
   print(f"{folder}: {total / 2**20:.1f} MiB")

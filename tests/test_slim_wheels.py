@@ -9,7 +9,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
 import slim_wheels  # noqa: E402
 
 
-def test_drops_viewer_packages_and_mujocos_viewer_files_with_their_record_lines(tmp_path):
+def test_drops_viewer_packages_mujocos_viewers_and_mjxs_test_models_with_their_record_lines(tmp_path):
   keep = ["mujoco/__init__.py", "mujoco/libmujoco.so.3", "mujoco/include/mujoco/experimental/a.h"]
   gone = ["mujoco/experimental/studio/ux.so", "mujoco/_simulate.cpython-312.so",
           "mujoco/_render_filament.cpython-312.so"]
@@ -19,15 +19,32 @@ def test_drops_viewer_packages_and_mujocos_viewer_files_with_their_record_lines(
     for name in keep + gone:
       z.writestr(name, b"x" * 100)
     z.writestr(record, "\n".join(f"{n},sha256=0,100" for n in keep + gone) + f"\n{record},,\n")
+  # MJX's wheel loses its test models only; mujoco's rule does not apply to it, nor its to
+  # mujoco's (their names differ by "-" and "_").
+  mjx_keep = ["mujoco/mjx/__init__.py", "mujoco/mjx/_src/io.py", "mujoco/mjx/_simulate.py",
+              "mujoco/mjx/third_party/mujoco_warp/test_data/a.xml"]
+  mjx_gone = ["mujoco/mjx/test_data/humanoid/humanoid.xml", "mujoco/mjx/test_data/a.stl"]
+  mjx_record = "mujoco_mjx-3.0.dist-info/RECORD"
+  mjx = tmp_path / "mujoco_mjx-3.0-py3-none-any.whl"
+  with zipfile.ZipFile(mjx, "w") as z:
+    for name in mjx_keep + mjx_gone:
+      z.writestr(name, b"y" * 100)
+    z.writestr(mjx_record, "\n".join(f"{n},sha256=0,100" for n in mjx_keep + mjx_gone)
+               + f"\n{mjx_record},,\n")
   (tmp_path / "glfw-2.11.1-py3-none-any.whl").write_bytes(b"")
   (tmp_path / "brax-0.14.2-py3-none-any.whl").write_bytes(b"")
   assert slim_wheels.main([str(tmp_path)]) == 0
   assert sorted(p.name for p in tmp_path.iterdir()) == [
-      "brax-0.14.2-py3-none-any.whl", whl.name]
+      "brax-0.14.2-py3-none-any.whl", whl.name, mjx.name]
   with zipfile.ZipFile(whl) as z:
     assert sorted(z.namelist()) == sorted(keep + [record])
     lines = z.read(record).decode().split()
   assert [l.split(",")[0] for l in lines] == keep + [record]
+  with zipfile.ZipFile(mjx) as z:
+    assert sorted(z.namelist()) == sorted(mjx_keep + [mjx_record])
+    assert [l.split(",")[0] for l in z.read(mjx_record).decode().split()] == (
+        mjx_keep + [mjx_record])
+    assert z.read("mujoco/mjx/_src/io.py") == b"y" * 100
 
 
 def _wheel(path, dist, requires):
