@@ -27,6 +27,11 @@ budgets are the first budgets of the others': each budget pools the pairs that r
 the table gives the pairs per budget. ``--modes`` and ``--reach``, which need every pair's last
 budget, then take only the folders that reached it.
 
+``--split-after K`` compares the pairs of the first K folders with those of the rest (e.g.
+one device's against another's: are their differences one population, as pooling assumes?):
+per budget each group's mean difference, Welch's two-sided p and the Mann-Whitney U two-sided
+p of the two groups' per-pair differences.
+
 ``--reach`` adds the goal's label count over the pooled pairs: the first budget at which the
 rule's mean return reaches the baseline's final mean, and a paired bootstrap of it (pairs drawn
 with replacement, both arms together, ``--boot`` draws, seed 0): its 2.5-97.5 percentiles (a
@@ -88,6 +93,59 @@ class Modes(NamedTuple):
   neither_lo: float
   neither_hi: float
   neither_wilcoxon_p: float
+
+
+class Groups(NamedTuple):
+  """The pairs of two groups of folders compared, per budget (see ``compare_groups``).
+
+  labels: [B] the budgets; n_a, n_b: [B] pairs per group; mean_a, mean_b: [B] their mean
+  differences; welch_p, mannwhitney_p: [B] two-sided p of the two groups' differences (nan
+  where a group has fewer than 2 pairs at that budget).
+  """
+  labels: list
+  n_a: np.ndarray
+  n_b: np.ndarray
+  mean_a: np.ndarray
+  mean_b: np.ndarray
+  welch_p: np.ndarray
+  mannwhitney_p: np.ndarray
+
+
+def compare_groups(group_a: list[np.ndarray], group_b: list[np.ndarray], labels: list) -> Groups:
+  """Compares per-seed differences [S_i, B_i + 1] of two groups of folders at the budgets
+  ``labels`` [B + 1] (column 0 dropped; a cut-short part counts at the budgets it reached)."""
+  from scipy import stats
+
+  rows = []
+  for j in range(1, len(labels)):
+    a = np.concatenate([x[:, j] for x in group_a if x.shape[1] > j] or [np.zeros(0)])
+    b = np.concatenate([x[:, j] for x in group_b if x.shape[1] > j] or [np.zeros(0)])
+    if a.size >= 2 and b.size >= 2:
+      welch = float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+      mw = float(stats.mannwhitneyu(a, b, alternative="two-sided").pvalue)
+    else:
+      welch = mw = float("nan")
+    rows.append((a.size, b.size, a.mean() if a.size else np.nan,
+                 b.mean() if b.size else np.nan, welch, mw))
+  n_a, n_b, mean_a, mean_b, welch, mw = (np.array(c) for c in zip(*rows))
+  return Groups(list(labels[1:]), n_a.astype(int), n_b.astype(int), mean_a, mean_b, welch, mw)
+
+
+def split_markdown(env: str, k: int, total: int, r: Groups) -> str:
+  """The group comparison as a markdown table."""
+  def p(x):
+    return "-" if np.isnan(x) else f"{x:.3f}"
+  a = f"folders 1-{k}" if k > 1 else "folder 1"
+  b = f"folders {k + 1}-{total}" if total - k > 1 else f"folder {total}"
+  lines = [f"| {env}: {a} against {b}, labels | " + " | ".join(map(str, r.labels)) + " |",
+           "|---|" + "---|" * len(r.labels),
+           f"| {a}: mean (pairs) | " + " | ".join(
+               f"{m:+.1f} ({n})" for m, n in zip(r.mean_a, r.n_a)) + " |",
+           f"| {b}: mean (pairs) | " + " | ".join(
+               f"{m:+.1f} ({n})" for m, n in zip(r.mean_b, r.n_b)) + " |",
+           "| Welch p | " + " | ".join(p(x) for x in r.welch_p) + " |",
+           "| Mann-Whitney p | " + " | ".join(p(x) for x in r.mannwhitney_p) + " |"]
+  return "\n".join(lines) + "\n"
 
 
 class Reach(NamedTuple):
@@ -275,6 +333,8 @@ def main(argv=None) -> int:
   parser.add_argument("--cut-short", action="store_true",
                       help="also pool folders whose runs were cut short, at the budgets they "
                            "reached (--modes and --reach take the folders that ran to the end)")
+  parser.add_argument("--split-after", type=int, metavar="K",
+                      help="also compare the first K folders' pairs with the rest's")
   parser.add_argument("--boot", type=int, default=10_000, metavar="N",
                       help="bootstrap draws of --reach (default 10000)")
   args = parser.parse_args(argv)
@@ -283,6 +343,9 @@ def main(argv=None) -> int:
     parser.error(f"--pair {args.pair!r}: want RULE:BASELINE, e.g. bald@ens:random@ens")
   if args.boot < 1:
     parser.error(f"--boot {args.boot}: want at least 1 draw")
+  if args.split_after is not None and not 1 <= args.split_after < len(args.folders):
+    parser.error(f"--split-after {args.split_after}: want 1 to {len(args.folders) - 1}, the "
+                 f"folders before the split ({len(args.folders)} folders given)")
   try:
     runs = {f: folder_runs(f, args.env, rule, base) for f in args.folders}
   except ValueError as e:
@@ -312,6 +375,11 @@ def main(argv=None) -> int:
            for r in args.modes]
   if split:
     table += "\n" + modes_markdown(rule, base, labels[-1], split)
+  grouped = None
+  if args.split_after is not None:
+    diffs = [parts[f][1] for f in args.folders]
+    grouped = compare_groups(diffs[:args.split_after], diffs[args.split_after:], labels)
+    table += "\n" + split_markdown(args.env, args.split_after, len(args.folders), grouped)
   reached = None
   if args.reach:
     reached = reach(labels, np.concatenate([ra for _, ra, _ in full.values()]),
@@ -322,6 +390,8 @@ def main(argv=None) -> int:
     extra = f" --modes {' '.join(f'{r:g}' for r in args.modes)}" if args.modes else ""
     if args.cut_short:
       extra += " --cut-short"
+    if args.split_after is not None:
+      extra += f" --split-after {args.split_after}"
     if args.reach:
       extra += " --reach" + (f" --boot {args.boot}"
                              if args.boot != parser.get_default("boot") else "")
@@ -333,6 +403,8 @@ def main(argv=None) -> int:
       json.dump({"env": args.env, "rule": rule, "baseline": base, "folders": args.folders,
                  "per_folder": {k: _jsonable(v) for k, v in per_folder.items()},
                  "pooled": _jsonable(pooled), "modes": [m._asdict() for m in split],
+                 "split": ({k: v.tolist() if isinstance(v, np.ndarray) else v
+                            for k, v in grouped._asdict().items()} if grouped else None),
                  "reach": reached._asdict() if reached else None}, f,
                 indent=1)
   return 0

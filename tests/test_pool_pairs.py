@@ -158,3 +158,42 @@ def test_cut_short_folder_pools_at_the_budgets_it_reached(tmp_path, capsys):
   with pytest.raises(SystemExit):
     pool_pairs.main([b, "--env", "hopper", "--pair", "bald@ens:random@ens", "--reach"])
   assert "every folder here was cut short" in capsys.readouterr().err
+
+
+def test_split_after_compares_two_groups_of_folders_by_welch_and_exact_mann_whitney(tmp_path,
+                                                                                     capsys):
+  from scipy import stats
+
+  a = _folder(tmp_path / "gpu", [11.0, 12.0, 13.0], [10.0, 10.0, 10.0])  # differences 1, 2, 3
+  b = _folder(tmp_path / "cpu", [14.0, 15.0], [10.0, 10.0])              # differences 4, 5
+  out = tmp_path / "pool"
+  assert pool_pairs.main(["--env", "hopper", "--pair", "bald@ens:random@ens", a, b,
+                          "--split-after", "1", "--out", str(out)]) == 0
+  g = json.load(open(out / "pool.json"))["split"]
+  assert (g["n_a"], g["n_b"]) == ([3], [2])
+  assert (g["mean_a"], g["mean_b"]) == ([pytest.approx(2.0)], [pytest.approx(4.5)])
+  # Welch by hand: variances 1 and 0.5, se^2 = 1/3 + 0.5/2, t = -2.5 / se, and
+  # Welch-Satterthwaite df = se^4 / ((1/3)^2 / 2 + 0.25^2 / 1).
+  se2 = 1 / 3 + 0.25
+  t, df = -2.5 / np.sqrt(se2), se2 ** 2 / ((1 / 3) ** 2 / 2 + 0.25 ** 2)
+  assert g["welch_p"][0] == pytest.approx(2 * stats.t.sf(abs(t), df))
+  # No difference of the first group exceeds one of the second: U = 0, and the exact
+  # two-sided p is 2 / C(5, 2).
+  assert g["mannwhitney_p"][0] == pytest.approx(0.2)
+  assert "folder 1 against folder 2" in capsys.readouterr().out
+  assert "--split-after 1" in open(out / "pool.md").read()
+  with pytest.raises(SystemExit):
+    pool_pairs.main(["--env", "hopper", "--pair", "bald@ens:random@ens", a, b,
+                     "--split-after", "2"])
+  assert "--split-after 2: want 1 to 1" in capsys.readouterr().err
+
+
+def test_split_after_counts_a_cut_short_folder_at_the_budgets_it_reached(tmp_path):
+  a = _folder(tmp_path / "a", [11.0, 12.0], [10.0, 10.0], labels=(0, 50, 80))
+  b = _folder(tmp_path / "b", [13.0, 14.0], [10.0, 10.0], labels=(0, 50), complete=False)
+  c = _folder(tmp_path / "c", [15.0, 15.0], [10.0, 11.0], labels=(0, 50, 80))
+  parts = [pool_pairs.folder_diffs(f, "hopper", "bald@ens", "random@ens")[1] for f in (a, b, c)]
+  g = pool_pairs.compare_groups(parts[:1], parts[1:], [0, 50, 80])
+  # At 50 labels the second group is b's 3, 4 and c's 5, 4; at 80 c's only.
+  assert list(g.n_b) == [4, 2] and list(g.n_a) == [2, 2]
+  assert g.mean_b[0] == pytest.approx(4.0) and g.mean_b[1] == pytest.approx(4.5)
