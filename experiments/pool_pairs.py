@@ -117,9 +117,7 @@ def compare_groups(group_a: list[np.ndarray], group_b: list[np.ndarray], labels:
   from scipy import stats
 
   rows = []
-  for j in range(1, len(labels)):
-    a = np.concatenate([x[:, j] for x in group_a if x.shape[1] > j] or [np.zeros(0)])
-    b = np.concatenate([x[:, j] for x in group_b if x.shape[1] > j] or [np.zeros(0)])
+  for a, b in zip(budget_columns(group_a, labels), budget_columns(group_b, labels)):
     if a.size >= 2 and b.size >= 2:
       welch = float(stats.ttest_ind(a, b, equal_var=False).pvalue)
       mw = float(stats.mannwhitneyu(a, b, alternative="two-sided").pvalue)
@@ -275,12 +273,18 @@ def folder_diffs(folder: str, env: str, rule: str, base: str) -> tuple[list, np.
   return labels, ra - rb
 
 
+def budget_columns(diffs: list[np.ndarray], labels: list) -> list[np.ndarray]:
+  """Per-seed differences [S_i, B_i + 1] (column 0: before any label, dropped) gathered per
+  budget of ``labels`` [B + 1]: B arrays of the differences that reached it (a part with
+  B_i < B, cut short, counts at its first B_i budgets; none there: an empty array)."""
+  return [np.concatenate([x[:, j] for x in diffs if x.shape[1] > j] or [np.zeros(0)])
+          for j in range(1, len(labels))]
+
+
 def pool(diffs: list[np.ndarray], labels: list) -> Pooled:
-  """Pools per-seed differences [S_i, B_i + 1] (column 0: before any label, dropped) at the
-  budgets ``labels`` [B + 1]; a part with B_i < B (cut short) counts at its first B_i budgets."""
-  cols = []
-  for j in range(1, len(labels)):
-    cols.append(np.concatenate([x[:, j] for x in diffs if x.shape[1] > j]))
+  """Pools per-seed differences [S_i, B_i + 1] at the budgets ``labels`` [B + 1]
+  (``budget_columns``)."""
+  cols = budget_columns(diffs, labels)
   # The paired interval: that of the differences, one budget at a time.
   mean, lo, hi = np.array([[v[0] for v in common.t_interval(c[:, None])] for c in cols]).T
   p = np.array([common.wilcoxon_p(c) for c in cols])
@@ -403,14 +407,13 @@ def main(argv=None) -> int:
       json.dump({"env": args.env, "rule": rule, "baseline": base, "folders": args.folders,
                  "per_folder": {k: _jsonable(v) for k, v in per_folder.items()},
                  "pooled": _jsonable(pooled), "modes": [m._asdict() for m in split],
-                 "split": ({k: v.tolist() if isinstance(v, np.ndarray) else v
-                            for k, v in grouped._asdict().items()} if grouped else None),
+                 "split": _jsonable(grouped) if grouped else None,
                  "reach": reached._asdict() if reached else None}, f,
                 indent=1)
   return 0
 
 
-def _jsonable(r: Pooled) -> dict:
+def _jsonable(r: NamedTuple) -> dict:
   return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r._asdict().items()}
 
 

@@ -92,11 +92,12 @@ def main(argv=None) -> int:
     raise SystemExit(f"{folder}: no such folder (run ../shared/tools/gpu-wheels.sh first)")
   for path in sorted(glob.glob(os.path.join(folder, "*.whl"))):
     name = os.path.basename(path).lower()
+    drop = next((d for prefix, d in SLIM.items() if name.startswith(prefix)), None)
     if name.startswith(DROP_PACKAGES):
       os.remove(path)
       print(f"dropped {os.path.basename(path)}")
-    elif name.startswith(tuple(SLIM)):
-      before, after = slim_wheel(path, next(d for p, d in SLIM.items() if name.startswith(p)))
+    elif drop is not None:
+      before, after = slim_wheel(path, drop)
       print(f"{os.path.basename(path)}: {before / 1e6:.1f} MB -> {after / 1e6:.1f} MB")
   total = sum(os.path.getsize(p) for p in glob.glob(os.path.join(folder, "*.whl")))
   print(f"{folder}: {total / 2**20:.1f} MiB")
