@@ -188,9 +188,14 @@ def reach(labels: list, rule: np.ndarray, base: np.ndarray, draws: int = 10_000,
                draws, common.labels_to_reach(lab, base_curve, target))
 
 
+def budget_text(x: int | None, last: int) -> str:
+  """A budget of ``Reach`` as text: None (past every budget) reads "past LAST"."""
+  return f"past {last}" if x is None else str(x)
+
+
 def reach_markdown(rule: str, base: str, last: int, r: Reach) -> str:
   """One line: the point, the interval and the shares."""
-  show = lambda x: f"past {last}" if x is None else str(x)  # noqa: E731
+  show = lambda x: budget_text(x, last)  # noqa: E731
   return (f"{rule} reaches {base}'s final mean ({r.target:.1f}) at {show(r.labels)} of {last} "
           f"labels; paired bootstrap ({r.draws} draws) 95%: {show(r.lo)}..{show(r.hi)}; "
           f"at or under half ({last / 2:g}): {r.at_half:.3f} of draws; never: {r.never:.3f}; "

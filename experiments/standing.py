@@ -31,6 +31,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import pool_pairs  # noqa: E402
+
 ALPHA = 0.05
 
 
@@ -64,10 +68,8 @@ def standing(pool: dict) -> Standing:
   p = pool["pooled"]
   mean, lo, hi = (np.asarray(p[k], float) for k in ("mean", "lo", "hi"))
   w = np.asarray(p["wilcoxon_p"], float)
-  n = p["n"]
   sig = w < ALPHA
-  return Standing(pool["env"], pool["rule"], pool["baseline"], list(p["labels"]),
-                  int(np.max(n)), int((mean >= 0).sum()), int((lo > 0).sum()),
+  return Standing(pool["env"], pool["rule"], pool["baseline"], list(p["labels"]), int(p["n"]), int((mean >= 0).sum()), int((lo > 0).sum()),
                   int((hi < 0).sum()), int((sig & (mean > 0)).sum()),
                   int((sig & (mean < 0)).sum()), float(mean[-1]), float(lo[-1]),
                   float(hi[-1]), pool.get("reach"))
@@ -91,7 +93,7 @@ def _half(s: Standing) -> str:
   if r is None:
     return "(no --reach)"
   last = s.budgets[-1]
-  show = lambda x: f"past {last}" if x is None else str(x)  # noqa: E731
+  show = lambda x: pool_pairs.budget_text(x, last)  # noqa: E731
   return (f"{show(r['labels'])} of {last} ({show(r['lo'])}..{show(r['hi'])}); "
           f"{r['at_half']:.3f} at or under {last / 2:g}; baseline's own: {r['base_labels']}")
 

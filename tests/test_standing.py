@@ -10,6 +10,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
 
 import pool_pairs  # noqa: E402
 import standing  # noqa: E402
+from test_pool_pairs import _folder  # noqa: E402  (one fig2.json of a rule and its twin)
 
 
 def _pool(path, reach=None):
@@ -38,16 +39,8 @@ def test_counts_match_the_budgets_by_hand(tmp_path):
 def test_the_table_reads_a_real_pool_pairs_output(tmp_path, capsys):
   # A pool written by pool_pairs.py itself (two folders, differences 1, 2, 3 and 3, 4 at one
   # budget; --reach) round-trips: 1 budget, at or above, t interval above 0.
-  def folder(path, rule, base):
-    os.makedirs(path, exist_ok=True)
-    run = lambda finals: {"labels": [0, 50], "seed": 0, "seed_runs": [[0, len(finals)]],  # noqa: E731
-                          "returns": [[0.0, f] for f in finals], "complete": True}
-    with open(os.path.join(path, "fig2.json"), "w") as f:
-      json.dump({"envs": {"hopper": {"schemes": {"bald@ens": run(rule),
-                                                 "random@ens": run(base)}}}}, f)
-    return str(path)
-  a = folder(tmp_path / "a", [11.0, 12.0, 13.0], [10.0] * 3)
-  b = folder(tmp_path / "b", [13.0, 14.0], [10.0] * 2)
+  a = _folder(tmp_path / "a", [11.0, 12.0, 13.0], [10.0] * 3)
+  b = _folder(tmp_path / "b", [13.0, 14.0], [10.0] * 2)
   out = tmp_path / "pool"
   assert pool_pairs.main([a, b, "--env", "hopper", "--pair", "bald@ens:random@ens", "--reach",
                           "--boot", "50", "--out", str(out)]) == 0
