@@ -263,12 +263,24 @@ def _metrics(rules: dict) -> list[str]:
   return [m for m in METRICS if all(m in run for run in rules.values())]
 
 
-def summarise(result: dict, ref: str) -> str:
+def table_columns(num_rounds: int, rounds=None) -> np.ndarray:
+  """The rounds the table shows, 0-based: ``rounds`` (1-based, as given) or about ten spread
+  evenly from the first to the last."""
+  if rounds:
+    bad = [r for r in rounds if not 1 <= r <= num_rounds]
+    if bad:
+      raise SystemExit(f"--rounds {bad[0]}: the run has rounds 1..{num_rounds}")
+    return np.asarray(sorted(set(rounds))) - 1
+  return np.unique(np.linspace(0, num_rounds - 1, min(10, num_rounds)).round().astype(int))
+
+
+def summarise(result: dict, ref: str, rounds=None) -> str:
   """The markdown table: per metric, every rule's mean [95% t interval] at about ten label
-  counts, and each rule minus ``ref`` paired by seed (* where the interval excludes 0)."""
+  counts (or at ``rounds``, 1-based), and each rule minus ``ref`` paired by seed (* where the
+  interval excludes 0)."""
   rules = result["rules"]
   labels = np.asarray(result["labels"])
-  cols = np.unique(np.linspace(0, len(labels) - 1, min(10, len(labels))).round().astype(int))
+  cols = table_columns(len(labels), rounds)
   head = "| rule | " + " | ".join(str(labels[c]) for c in cols) + " |"
   sep = "|---" * (len(cols) + 1) + "|"
   lines = [f"Offline query rules on {result['env']}: the policy held fixed (one true-reward PPO "
@@ -351,6 +363,9 @@ def main(argv=None) -> int:
                   help="QueryConfig overrides for every rule")
   ap.add_argument("--out", default="runs/offline")
   ap.add_argument("--replot", action="store_true", help="redraw the PNG and table from the JSON")
+  ap.add_argument("--rounds", type=int, nargs="+", default=None, metavar="R",
+                  help="the table's columns: these labelling rounds, from 1 (default: about ten "
+                       "spread over the run)")
   a = ap.parse_args(argv)
   path = os.path.join(a.out, "offline.json")
   if a.replot:
@@ -366,6 +381,7 @@ def main(argv=None) -> int:
     spec = RunSpec(env=a.env, scheme="random", scale=a.scale, num_envs=a.num_envs,
                    loop=tuple(a.loop), reward=tuple(a.reward))
     ppo = Built(spec, true_reward=True)
+    table_columns(len(ppo.per_round), a.rounds)  # a bad --rounds fails here, not after the run
     log(f"{a.env}: recording the true-reward PPO run ({ppo.rl.num_envs} envs, "
         f"{len(ppo.per_round)} rounds of {ppo.loop.label_every} cycles)")
     t0 = time.time()
@@ -391,9 +407,9 @@ def main(argv=None) -> int:
           + ", ".join(f"{m} {v:.3f}" for m, v in finals.items()))
       save_json(path, result)
   with open(os.path.join(a.out, "table.md"), "w") as f:
-    f.write(summarise(result, a.ref))
+    f.write(summarise(result, a.ref, a.rounds))
   plot(result, os.path.join(a.out, "offline.png"))
-  print(summarise(result, a.ref))
+  print(summarise(result, a.ref, a.rounds))
   return 0
 
 

@@ -89,3 +89,23 @@ def test_split_twin_parts_a_random_twin_run_by_seed():
   assert scheme["heldout_accuracy"] == [[0.5, 0.6]] and twin["heldout_accuracy"] == [[0.7, 0.8]]
   assert scheme["labels"] == twin["labels"] == [0, 8] and "return_correlation" not in twin
   assert res["returns"] == [[0, 1], [0, 2], [0, 3], [0, 4]]          # the input is unchanged
+
+
+def test_table_shows_the_rounds_asked_for_and_names_a_bad_one():
+  base = np.random.default_rng(2).uniform(0.6, 0.9, (5, 3))
+  result = _result({"random": _run(base, 0.0), "better": _run(base, 0.05, noise=0.002)})
+  # Labels 10, 20, 30 are rounds 1-3; rounds 2 and 3 give the columns 20 and 30 only.
+  table = offline_active.summarise(result, ref="random", rounds=[3, 2])
+  heads = [line for line in table.splitlines() if line.startswith("| rule |")]
+  assert heads and all(line == "| rule | 20 | 30 |" for line in heads)
+  rows = [line for line in table.splitlines() if line.startswith("| better - random")]
+  assert rows and all(row.count("*") == 2 for row in rows)
+  # The default spreads up to ten columns over the run: all three here, ten of twenty rounds
+  # (round(19 k / 9) for k = 0..9) on the presets' runs.
+  default = offline_active.summarise(result, ref="random")
+  assert next(line for line in default.splitlines() if line.startswith("| rule |")) == (
+      "| rule | 10 | 20 | 30 |")
+  np.testing.assert_array_equal(offline_active.table_columns(20),
+                                [0, 2, 4, 6, 8, 11, 13, 15, 17, 19])
+  with pytest.raises(SystemExit, match="--rounds 4: the run has rounds 1..3"):
+    offline_active.summarise(result, ref="random", rounds=[1, 4])
