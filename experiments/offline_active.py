@@ -406,10 +406,11 @@ def main(argv=None) -> int:
       log(f"  {text}: {time.time() - t0:.0f} s, labels {used.min()}-{used.max()}, final "
           + ", ".join(f"{m} {v:.3f}" for m, v in finals.items()))
       save_json(path, result)
+  table = summarise(result, a.ref, a.rounds)
   with open(os.path.join(a.out, "table.md"), "w") as f:
-    f.write(summarise(result, a.ref, a.rounds))
+    f.write(table)
   plot(result, os.path.join(a.out, "offline.png"))
-  print(summarise(result, a.ref, a.rounds))
+  print(table)
   return 0
 
 

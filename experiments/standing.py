@@ -69,7 +69,8 @@ def standing(pool: dict) -> Standing:
   mean, lo, hi = (np.asarray(p[k], float) for k in ("mean", "lo", "hi"))
   w = np.asarray(p["wilcoxon_p"], float)
   sig = w < ALPHA
-  return Standing(pool["env"], pool["rule"], pool["baseline"], list(p["labels"]), int(p["n"]), int((mean >= 0).sum()), int((lo > 0).sum()),
+  return Standing(pool["env"], pool["rule"], pool["baseline"], list(p["labels"]), int(p["n"]),
+                  int((mean >= 0).sum()), int((lo > 0).sum()),
                   int((hi < 0).sum()), int((sig & (mean > 0)).sum()),
                   int((sig & (mean < 0)).sum()), float(mean[-1]), float(lo[-1]),
                   float(hi[-1]), pool.get("reach"))
