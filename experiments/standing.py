@@ -6,7 +6,9 @@ and, with ``--reach``, the paired bootstrap of the labels the rule needs to reac
 baseline's final mean. This reads several of them and gives, per pool:
 
 - the budgets where the rule's mean is at or above the baseline's (the goal's first half asks
-  for every budget), and of those where the difference is significant at 5%: by the paired t
+  for every budget), with those where every pair ties (the difference is 0 for every seed: the
+  rule asked random pairs up to there, as under ``QueryConfig.random_rounds``, so it is level
+  by construction), and of those where the difference is significant at 5%: by the paired t
   interval (clear of 0, above or below) and by Wilcoxon's signed-rank test (p < 0.05, with the
   sign of the mean);
 - the difference at the last budget with its paired 95% t interval;
@@ -42,7 +44,9 @@ class Standing(NamedTuple):
   """One pool against the goal.
 
   budgets: the budgets (labels) compared; pairs: the most pairs at any budget; at_or_above:
-  budgets with mean difference >= 0; t_ahead, t_behind: budgets whose paired 95% t interval is
+  budgets with mean difference >= 0; tied: of those, budgets where every pair's difference is 0
+  (no seed ahead or behind; 0 where the pool does not record them); t_ahead, t_behind: budgets
+  whose paired 95% t interval is
   above / below 0; w_ahead, w_behind: budgets with Wilcoxon p < ALPHA and mean > 0 / < 0;
   final, final_lo, final_hi: the last budget's mean difference and t interval; reach: the
   pool's ``reach`` record (None without ``--reach``).
@@ -53,6 +57,7 @@ class Standing(NamedTuple):
   budgets: list
   pairs: int
   at_or_above: int
+  tied: int
   t_ahead: int
   t_behind: int
   w_ahead: int
@@ -69,8 +74,11 @@ def standing(pool: dict) -> Standing:
   mean, lo, hi = (np.asarray(p[k], float) for k in ("mean", "lo", "hi"))
   w = np.asarray(p["wilcoxon_p"], float)
   sig = w < ALPHA
+  ahead, behind = p.get("ahead"), p.get("behind")
+  tied = (0 if ahead is None or behind is None else
+          int(((np.asarray(ahead) == 0) & (np.asarray(behind) == 0)).sum()))
   return Standing(pool["env"], pool["rule"], pool["baseline"], list(p["labels"]), int(p["n"]),
-                  int((mean >= 0).sum()), int((lo > 0).sum()),
+                  int((mean >= 0).sum()), tied, int((lo > 0).sum()),
                   int((hi < 0).sum()), int((sig & (mean > 0)).sum()),
                   int((sig & (mean < 0)).sum()), float(mean[-1]), float(lo[-1]),
                   float(hi[-1]), pool.get("reach"))
@@ -99,6 +107,10 @@ def _half(s: Standing) -> str:
           f"{r['at_half']:.3f} at or under {last / 2:g}; baseline's own: {r['base_labels']}")
 
 
+def _tied(s: Standing) -> str:
+  return f" ({s.tied} tied in every pair)" if s.tied else ""
+
+
 def table_markdown(rows: list[tuple[str, Standing]]) -> str:
   """The table: one line per (name, standing)."""
   head = ("| pool | env | rule : baseline | pairs | at or above | t ahead / behind | Wilcoxon "
@@ -106,7 +118,7 @@ def table_markdown(rows: list[tuple[str, Standing]]) -> str:
           "(bootstrap 95%); share of draws at or under half |\n"
           "|---|---|---|---|---|---|---|---|---|\n")
   lines = [f"| {name} | {s.env} | {s.rule} : {s.baseline} | {s.pairs} | "
-           f"{s.at_or_above} of {len(s.budgets)} | {s.t_ahead} / {s.t_behind} | "
+           f"{s.at_or_above} of {len(s.budgets)}{_tied(s)} | {s.t_ahead} / {s.t_behind} | "
            f"{s.w_ahead} / {s.w_behind} | {s.final:+.1f} ({s.final_lo:+.0f}..{s.final_hi:+.0f}) "
            f"at {s.budgets[-1]} | {_half(s)} |\n" for name, s in rows]
   return head + "".join(lines)

@@ -18,7 +18,8 @@ def _pool(path, reach=None):
   pool = {"env": "hopper", "rule": "bald@ens", "baseline": "random@ens",
           "pooled": {"labels": [10, 20, 30, 40], "n": 50,
                      "mean": [-3.0, 0.0, 2.0, 5.0], "lo": [-5.0, -1.0, 0.5, 1.0],
-                     "hi": [-1.0, 1.0, 3.5, 9.0], "wilcoxon_p": [0.01, 1.0, 0.2, 0.001]},
+                     "hi": [-1.0, 1.0, 3.5, 9.0], "wilcoxon_p": [0.01, 1.0, 0.2, 0.001],
+                     "ahead": [10, 0, 30, 40], "behind": [40, 0, 20, 10]},
           "reach": reach}
   os.makedirs(path, exist_ok=True)
   with open(os.path.join(path, "pool.json"), "w") as f:
@@ -29,6 +30,9 @@ def _pool(path, reach=None):
 def test_counts_match_the_budgets_by_hand(tmp_path):
   s = standing.standing(standing.load(_pool(tmp_path / "p")))
   assert (s.pairs, s.at_or_above) == (50, 3)
+  # Budget 20: no seed ahead or behind, every pair tied.
+  assert s.tied == 1
+  assert "| 3 of 4 (1 tied in every pair) |" in standing.table_markdown([("p", s)])
   # t: ahead where lo > 0 (30, 40), behind where hi < 0 (10).
   assert (s.t_ahead, s.t_behind) == (2, 1)
   # Wilcoxon p < 0.05: 10 (behind) and 40 (ahead); 30 is ahead by t only.
@@ -47,6 +51,7 @@ def test_the_table_reads_a_real_pool_pairs_output(tmp_path, capsys):
   capsys.readouterr()
   s = standing.standing(standing.load(str(out)))
   assert (s.budgets, s.pairs, s.at_or_above, s.t_ahead, s.t_behind) == ([50], 5, 1, 1, 0)
+  assert s.tied == 0
   assert s.final == pytest.approx(2.6)
   # Every arm reaches the baseline's final mean (10) at the first budget: half is 25 < 50.
   assert s.reach["labels"] == 50 and s.reach["at_half"] == 0.0
