@@ -168,15 +168,12 @@ def main(argv=None) -> int:
     with open(os.path.join(args.out, "compare.json"), "w") as f:
       json.dump({"env": args.env, "a": {"folders": args.a, "pair": args.pair_a},
                  "b": {"folders": args.b, "pair": args.pair_b},
-                 "arms": {k: _jsonable(v) for k, v in pools.items()},
-                 "rule_a_minus_b": _jsonable(rule_ab), "base_a_minus_b": _jsonable(base_ab)},
+                 "arms": {k: pool_pairs._jsonable(v) for k, v in pools.items()},
+                 "rule_a_minus_b": pool_pairs._jsonable(rule_ab),
+                 "base_a_minus_b": pool_pairs._jsonable(base_ab)},
                 f, indent=1)
   return 0
 
-
-def _jsonable(r: NamedTuple) -> dict:
-  return {k: (np.where(np.isnan(v), None, v).tolist() if isinstance(v, np.ndarray) else v)
-          for k, v in r._asdict().items()}
 
 
 if __name__ == "__main__":
