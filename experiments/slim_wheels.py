@@ -4,7 +4,9 @@ websockets, which only the viewers and the labelling page use), rewrite the MuJo
 without its viewers (``mujoco/experimental/``, ``_simulate``, ``_render_filament``), which
 neither MJX nor Brax imports (26.7 MB to 8.6 MB for mujoco 3.17.0), and the MJX wheel without
 its test models (``mujoco/mjx/test_data/``, which only MJX's own tests load; 7.3 MB to 0.7 MB
-for mujoco-mjx 3.17.0). Then it lists what the
+for mujoco-mjx 3.17.0), and TensorFlow Probability's wheel without its NumPy substrate
+(``tensorflow_probability/substrates/numpy/``; distrax imports the JAX one only; 7.0 MB to 4.9
+MB for tfp-nightly 0.26.0.dev20261208). Then it lists what the
 remaining wheels require (``Requires-Dist``, for CPython 3.12 on x86-64 Linux, no extras) that
 none of them provides: the GPU image must have those, or they go on ``gpu-wheels.sh``'s line
 (``tfp-nightly``'s ``decorator`` is one the image lacks).
@@ -31,8 +33,12 @@ def _mjx_test_file(name: str) -> bool:
   return name.startswith("mujoco/mjx/test_data/")
 
 
+def _tfp_numpy_file(name: str) -> bool:
+  return name.startswith("tensorflow_probability/substrates/numpy/")
+
+
 # Wheel file-name prefix -> the files its rewrite leaves out.
-SLIM = {"mujoco-": _viewer_file, "mujoco_mjx-": _mjx_test_file}
+SLIM = {"mujoco-": _viewer_file, "mujoco_mjx-": _mjx_test_file, "tfp_nightly-": _tfp_numpy_file}
 
 
 def slim_wheel(path: str, drop) -> tuple[int, int]:

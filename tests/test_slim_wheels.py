@@ -9,7 +9,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
 import slim_wheels  # noqa: E402
 
 
-def test_drops_viewer_packages_mujocos_viewers_and_mjxs_test_models_with_their_record_lines(tmp_path):
+def test_drops_viewer_packages_mujocos_viewers_mjxs_test_models_and_tfps_numpy_with_their_record_lines(tmp_path):
   keep = ["mujoco/__init__.py", "mujoco/libmujoco.so.3", "mujoco/include/mujoco/experimental/a.h"]
   gone = ["mujoco/experimental/studio/ux.so", "mujoco/_simulate.cpython-312.so",
           "mujoco/_render_filament.cpython-312.so"]
@@ -31,11 +31,24 @@ def test_drops_viewer_packages_mujocos_viewers_and_mjxs_test_models_with_their_r
       z.writestr(name, b"y" * 100)
     z.writestr(mjx_record, "\n".join(f"{n},sha256=0,100" for n in mjx_keep + mjx_gone)
                + f"\n{mjx_record},,\n")
+  # TFP's wheel loses its NumPy substrate; the JAX one, which distrax imports, stays.
+  tfp_keep = ["tensorflow_probability/__init__.py",
+              "tensorflow_probability/substrates/jax/__init__.py",
+              "tensorflow_probability/python/internal/numpy.py"]
+  tfp_gone = ["tensorflow_probability/substrates/numpy/__init__.py",
+              "tensorflow_probability/substrates/numpy/distributions/normal.py"]
+  tfp_record = "tfp_nightly-0.26.0.dist-info/RECORD"
+  tfp = tmp_path / "tfp_nightly-0.26.0-py2.py3-none-any.whl"
+  with zipfile.ZipFile(tfp, "w") as z:
+    for name in tfp_keep + tfp_gone:
+      z.writestr(name, b"z" * 100)
+    z.writestr(tfp_record, "\n".join(f"{n},sha256=0,100" for n in tfp_keep + tfp_gone)
+               + f"\n{tfp_record},,\n")
   (tmp_path / "glfw-2.11.1-py3-none-any.whl").write_bytes(b"")
   (tmp_path / "brax-0.14.2-py3-none-any.whl").write_bytes(b"")
   assert slim_wheels.main([str(tmp_path)]) == 0
   assert sorted(p.name for p in tmp_path.iterdir()) == [
-      "brax-0.14.2-py3-none-any.whl", whl.name, mjx.name]
+      "brax-0.14.2-py3-none-any.whl", whl.name, mjx.name, tfp.name]
   with zipfile.ZipFile(whl) as z:
     assert sorted(z.namelist()) == sorted(keep + [record])
     lines = z.read(record).decode().split()
@@ -45,6 +58,10 @@ def test_drops_viewer_packages_mujocos_viewers_and_mjxs_test_models_with_their_r
     assert [l.split(",")[0] for l in z.read(mjx_record).decode().split()] == (
         mjx_keep + [mjx_record])
     assert z.read("mujoco/mjx/_src/io.py") == b"y" * 100
+  with zipfile.ZipFile(tfp) as z:
+    assert sorted(z.namelist()) == sorted(tfp_keep + [tfp_record])
+    assert [l.split(",")[0] for l in z.read(tfp_record).decode().split()] == (
+        tfp_keep + [tfp_record])
 
 
 def _wheel(path, dist, requires):
