@@ -9,6 +9,7 @@ Everything here drives the library's pure pieces from the host (``Cycle.run_seed
 from __future__ import annotations
 
 import dataclasses
+import gzip
 import json
 import math
 import os
@@ -45,10 +46,33 @@ def command_line(argv: list[str] | None = None) -> str:
   return " ".join(os.path.basename(a) if os.path.isabs(a) else a for a in argv)
 
 
+def stored(path: str) -> str | None:
+  """The file that holds ``path``'s JSON: ``path`` itself or, where only that exists, ``path +
+  ".gz"`` (the large results under ``experiments/results/`` are committed gzipped, see
+  experiments/README.md); None where neither exists."""
+  for file in (path, path + ".gz"):
+    if os.path.isfile(file):
+      return file
+  return None
+
+
+def load_json(path: str) -> Any:
+  """The JSON at ``path``, read from ``path`` or from its gzipped copy ``path + ".gz"``
+  (``stored``). Raises FileNotFoundError naming both where neither exists."""
+  file = stored(path)
+  if file is None:
+    raise FileNotFoundError(f"{path}: no such file (nor {path}.gz)")
+  with (gzip.open(file, "rt") if file.endswith(".gz") else open(file)) as f:
+    return json.load(f)
+
+
 def save_json(path: str, obj: Any) -> None:
-  """Writes ``obj`` atomically (a killed run never leaves half a file)."""
+  """Writes ``obj`` atomically (a killed run never leaves half a file). Where only the gzipped
+  copy ``path + ".gz"`` exists, that copy is rewritten instead, still gzipped."""
+  if not os.path.isfile(path) and os.path.isfile(path + ".gz"):
+    path += ".gz"
   tmp = path + ".tmp"
-  with open(tmp, "w") as f:
+  with (gzip.open(tmp, "wt", compresslevel=9) if path.endswith(".gz") else open(tmp, "w")) as f:
     json.dump(obj, f, indent=1, default=float)
   os.replace(tmp, path)
 

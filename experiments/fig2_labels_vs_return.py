@@ -131,7 +131,7 @@ def add_ceilings(results: dict, folders: list[str]) -> list[str]:
   added = []
   for folder in folders:
     path = os.path.join(folder, "fig2.json")
-    if not os.path.exists(path):
+    if common.stored(path) is None:
       raise SystemExit(f"--ceiling: {folder}: no fig2.json")
     for env, theirs in _load(path)["envs"].items():
       mine = results["envs"].get(env)
@@ -450,8 +450,7 @@ def rename_runs(other: dict, renames: list[str], drops: list[str], source: str =
 
 
 def _load(path: str) -> dict:
-  with open(path) as f:
-    return json.load(f)
+  return common.load_json(path)
 
 
 def run_jobs(args, results: dict, path: str) -> None:
@@ -523,13 +522,13 @@ def main(argv=None) -> int:
   args = build_parser().parse_args(argv)
   os.makedirs(args.out, exist_ok=True)
   path = os.path.join(args.out, "fig2.json")
-  results = _load(path) if os.path.exists(path) else {"envs": {}}
+  results = _load(path) if common.stored(path) else {"envs": {}}
   if (args.merge_rename or args.merge_drop) and not (args.replot and args.merge):
     raise SystemExit("--merge-rename and --merge-drop act on --merge's folders: add "
                      "--replot --merge DIR...")
   if args.replot:
     for folder in args.merge:
-      if not os.path.exists(os.path.join(folder, "fig2.json")):
+      if common.stored(os.path.join(folder, "fig2.json")) is None:
         common.log(f"{folder}: no fig2.json (the run saved nothing), skipped")
         continue
       other = rename_runs(_load(os.path.join(folder, "fig2.json")), args.merge_rename,

@@ -64,9 +64,9 @@ def collect(env: str, dirs: list[str]) -> dict:
     d, _, picked = item.partition(":")
     picked = set(picked.split(",")) if picked else None
     path = os.path.join(d, "fig2.json")
-    if not os.path.exists(path):
+    if common.stored(path) is None:
       raise SystemExit(f"--runs {d!r}: no fig2.json there")
-    envs = json.load(open(path))["envs"]
+    envs = common.load_json(path)["envs"]
     if env not in envs:
       raise SystemExit(f"--runs {d!r}: no {env!r} runs in its fig2.json (it has: "
                        f"{', '.join(envs) or 'none'})")

@@ -48,8 +48,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from common import (Built, RunSpec, command_line, log, paired_diff, plt, save_json,
-                    t_interval, versions)
+from common import (Built, RunSpec, command_line, load_json, log, paired_diff, plt, save_json,
+                    stored, t_interval, versions)
 from fig2_labels_vs_return import parse_query
 from infomax.query.label_model import LabelModel
 from infomax.reward.buffer import LabelBuffer
@@ -369,9 +369,9 @@ def main(argv=None) -> int:
   a = ap.parse_args(argv)
   path = os.path.join(a.out, "offline.json")
   if a.replot:
-    import json
-
-    result = json.load(open(path))
+    if stored(path) is None:
+      raise SystemExit(f"--replot: {a.out}: no offline.json (nor offline.json.gz) there")
+    result = load_json(path)
   else:
     import jax
 

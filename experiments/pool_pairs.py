@@ -242,10 +242,9 @@ def folder_runs(folder: str, env: str, rule: str,
   one folder's ``fig2.json``. Raises ValueError naming what is missing, or where the two runs
   are not the same seeds (they would not be pairs)."""
   path = os.path.join(folder, "fig2.json")
-  if not os.path.exists(path):
+  if common.stored(path) is None:
     raise ValueError(f"{folder}: no fig2.json there")
-  with open(path) as f:
-    envs = json.load(f)["envs"]
+  envs = common.load_json(path)["envs"]
   if env not in envs:
     raise ValueError(f"{folder}: no env {env!r}; it has {sorted(envs)}")
   schemes = envs[env]["schemes"]
@@ -266,8 +265,7 @@ def folder_runs(folder: str, env: str, rule: str,
 def folder_complete(folder: str, env: str, rule: str, base: str) -> bool:
   """Whether both runs of the pair in ``folder`` ran to their last checkpoint (``fig2.json``'s
   ``complete``, true where absent: runs written before it was recorded ran to the end)."""
-  with open(os.path.join(folder, "fig2.json")) as f:
-    schemes = json.load(f)["envs"][env]["schemes"]
+  schemes = common.load_json(os.path.join(folder, "fig2.json"))["envs"][env]["schemes"]
   return schemes[rule].get("complete", True) and schemes[base].get("complete", True)
 
 

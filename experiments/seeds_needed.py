@@ -96,8 +96,7 @@ def collect(folders: list[str], effect: float,
   else Figure 2's goal pairs (``common.goal_pairs``)."""
   out = []
   for folder in folders:
-    with open(os.path.join(folder, "fig2.json")) as f:
-      res = json.load(f)
+    res = common.load_json(os.path.join(folder, "fig2.json"))
     for env, env_res in res["envs"].items():
       runs = env_res.get("schemes", {})   # runs cut short count: both at the same checkpoints
       chosen = ([(a, b) for a, b in pairs if a in runs and b in runs] if pairs
@@ -159,7 +158,7 @@ def main(argv=None) -> int:
   if not 0.0 < args.effect:
     raise SystemExit(f"--effect {args.effect}: must be > 0 (a fraction of random's gain, e.g. 0.1)")
   for folder in args.folders:
-    if not os.path.isfile(os.path.join(folder, "fig2.json")):
+    if common.stored(os.path.join(folder, "fig2.json")) is None:
       raise SystemExit(f"{folder!r}: no fig2.json (a fig2_labels_vs_return.py --out folder)")
   found = collect(args.folders, args.effect, pairs)
   if not found:

@@ -197,3 +197,26 @@ def test_split_after_counts_a_cut_short_folder_at_the_budgets_it_reached(tmp_pat
   # At 50 labels the second group is b's 3, 4 and c's 5, 4; at 80 c's only.
   assert list(g.n_b) == [4, 2] and list(g.n_a) == [2, 2]
   assert g.mean_b[0] == pytest.approx(4.0) and g.mean_b[1] == pytest.approx(4.5)
+
+
+def test_a_gzipped_fig2_json_reads_as_the_plain_one_and_a_rewrite_stays_gzipped(tmp_path):
+  import gzip
+
+  import common
+
+  plain = _folder(tmp_path / "plain", [11.0, 12.0], [10.0, 10.0])
+  packed = tmp_path / "packed"
+  packed.mkdir()
+  text = (tmp_path / "plain" / "fig2.json").read_bytes()
+  (packed / "fig2.json.gz").write_bytes(gzip.compress(text))
+  assert common.stored(str(packed / "fig2.json")) == str(packed / "fig2.json.gz")
+  assert common.stored(str(tmp_path / "none" / "fig2.json")) is None
+  a = pool_pairs.folder_diffs(plain, "hopper", "bald@ens", "random@ens")
+  b = pool_pairs.folder_diffs(str(packed), "hopper", "bald@ens", "random@ens")
+  assert a[0] == b[0] and np.array_equal(a[1], b[1])
+  # save_json keeps the form that is there: the gzipped copy is rewritten, no plain one appears.
+  common.save_json(str(packed / "fig2.json"), {"envs": {}})
+  assert sorted(p.name for p in packed.iterdir()) == ["fig2.json.gz"]
+  assert common.load_json(str(packed / "fig2.json")) == {"envs": {}}
+  with pytest.raises(FileNotFoundError, match="nor .*fig2.json.gz"):
+    common.load_json(str(tmp_path / "none" / "fig2.json"))
