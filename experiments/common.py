@@ -72,8 +72,13 @@ def save_json(path: str, obj: Any) -> None:
   if not os.path.isfile(path) and os.path.isfile(path + ".gz"):
     path += ".gz"
   tmp = path + ".tmp"
-  with (gzip.open(tmp, "wt", compresslevel=9) if path.endswith(".gz") else open(tmp, "w")) as f:
-    json.dump(obj, f, indent=1, default=float)
+  if path.endswith(".gz"):  # no name or time in the header: the same JSON, the same bytes
+    with open(tmp, "wb") as raw, gzip.GzipFile(filename="", mode="wb", fileobj=raw,
+                                               compresslevel=9, mtime=0) as gz:
+      gz.write(json.dumps(obj, indent=1, default=float).encode())
+  else:
+    with open(tmp, "w") as f:
+      json.dump(obj, f, indent=1, default=float)
   os.replace(tmp, path)
 
 

@@ -217,6 +217,9 @@ def test_a_gzipped_fig2_json_reads_as_the_plain_one_and_a_rewrite_stays_gzipped(
   # save_json keeps the form that is there: the gzipped copy is rewritten, no plain one appears.
   common.save_json(str(packed / "fig2.json"), {"envs": {}})
   assert sorted(p.name for p in packed.iterdir()) == ["fig2.json.gz"]
+  first = (packed / "fig2.json.gz").read_bytes()
+  common.save_json(str(packed / "fig2.json"), {"envs": {}})
+  assert (packed / "fig2.json.gz").read_bytes() == first  # no time or name in its header
   assert common.load_json(str(packed / "fig2.json")) == {"envs": {}}
   with pytest.raises(FileNotFoundError, match="nor .*fig2.json.gz"):
     common.load_json(str(tmp_path / "none" / "fig2.json"))
