@@ -275,7 +275,7 @@ def run_curve(built: Built, seed: int, seeds: int, eval_envs: int, label: str = 
   ev = make_evaluator(built, eval_envs)
   is_loop = hasattr(state, "queries")
   returns = [np.asarray(ev(state.policy, jax.vmap(lambda k: jax.random.fold_in(k, 0))(k_eval)))]
-  cycles, queries, acc, corr, train_ret = [0], [0], [], [], []
+  cycles, queries, acc, corr, train_ret, reward_std = [0], [0], [], [], [], []
   if snapshot:
     snapshot(0, state)
   compile_s, done = None, 0
@@ -290,6 +290,8 @@ def run_curve(built: Built, seed: int, seeds: int, eval_envs: int, label: str = 
     returns.append(r)
     cycles.append(done)
     train_ret.append(np.nanmean(m["episode_return"], axis=1).tolist())
+    if "policy_reward_std" in m:
+      reward_std.append(np.nanmean(m["policy_reward_std"], axis=1).tolist())
     if is_loop:
       queries.append(int(np.asarray(state.queries).mean()))
       acc.append(np.nanmean(m["heldout_accuracy"], axis=1).tolist())
@@ -301,13 +303,15 @@ def run_curve(built: Built, seed: int, seeds: int, eval_envs: int, label: str = 
         f"(seeds {np.round(r, 1).tolist()}) {time.perf_counter() - t0:6.0f}s")
     if partial and done < built.cycles:
       partial(_result(built, cycles, queries, returns, train_ret, acc, corr, is_loop, t0,
-                      compile_s, complete=False))
-  return _result(built, cycles, queries, returns, train_ret, acc, corr, is_loop, t0, compile_s)
+                      compile_s, complete=False, reward_std=reward_std))
+  return _result(built, cycles, queries, returns, train_ret, acc, corr, is_loop, t0, compile_s,
+                 reward_std=reward_std)
 
 
 # Per-seed fields of a run's result: ``returns`` is [S][C+1]; the others are [C][S].
 SEED_AXIS0 = ("returns",)
-SEED_AXIS1 = ("train_episode_return", "heldout_accuracy", "return_correlation")
+SEED_AXIS1 = ("train_episode_return", "heldout_accuracy", "return_correlation",
+              "policy_reward_std")
 
 
 def split_twin(result: dict) -> tuple[dict, dict]:
@@ -325,7 +329,7 @@ def split_twin(result: dict) -> tuple[dict, dict]:
 
 
 def _result(built, cycles, queries, returns, train_ret, acc, corr, is_loop, t0, compile_s,
-            complete=True) -> dict:
+            complete=True, reward_std=()) -> dict:
   labels = built.labels_at_cycle(np.asarray(cycles))
   if is_loop:
     assert list(labels) == queries, (labels, queries)  # the schedule is exact
@@ -337,6 +341,10 @@ def _result(built, cycles, queries, returns, train_ret, acc, corr, is_loop, t0, 
   if is_loop:
     out["heldout_accuracy"] = acc
     out["return_correlation"] = corr
+    if reward_std:
+      # The std of the normalised reward PPO got, per chunk (mean over its cycles) and seed:
+      # near 1 while the running moments keep up with r_hat; off 1 after a refit moved r_hat.
+      out["policy_reward_std"] = reward_std
   return out
 
 

@@ -385,8 +385,10 @@ def append_seeds(mine: dict, other: dict, name: str) -> dict:
   for key in _SEED_AXIS0:
     out[key] = mine[key] + other[key]
   for key in _SEED_AXIS1:
-    if key in mine:
+    if key in mine and key in other:
       out[key] = [a + b for a, b in zip(mine[key], other[key])]
+    else:  # a field only one run has (recorded since a later commit) is left out
+      out.pop(key, None)
   out["seed_runs"] = [list(p) for p in _first_seeds(mine) + _first_seeds(other)]
   out["wall_s"] = round(mine["wall_s"] + other["wall_s"], 1)
   out["complete"] = mine.get("complete", True) and other.get("complete", True)

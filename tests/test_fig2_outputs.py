@@ -189,3 +189,19 @@ def test_merge_seeds_compares_what_ran_not_how_it_was_asked():
                                         "spec": {**theirs["config"]["spec"], "backend": "x"}}}
   with pytest.raises(SystemExit, match="settings differ"):
     fig2.append_seeds(mine, other_backend, "hopper infogain")
+
+
+def test_merge_seeds_joins_a_per_seed_field_both_runs_have_and_drops_one_only_one_has():
+  conf = {"spec": {"env": "point_nav", "scheme": "bald"}, "query": {"scheme": "bald"}}
+  run = {"cycles": [0, 10], "wall_s": 1.0, "config": conf}
+  mine = {**_run([1.0, 2.0]), **run, "policy_reward_std": [[0.9, 1.1]],
+          "train_episode_return": [[5.0, 6.0]]}
+  theirs = {**_run([3.0], seed=2), **run, "policy_reward_std": [[1.4]],
+            "train_episode_return": [[7.0]]}
+  merged = fig2.append_seeds(mine, theirs, "point_nav bald")
+  assert merged["policy_reward_std"] == [[0.9, 1.1, 1.4]]
+  assert merged["train_episode_return"] == [[5.0, 6.0, 7.0]]
+  older = {k: v for k, v in theirs.items() if k != "policy_reward_std"}  # written before it
+  merged = fig2.append_seeds(mine, older, "point_nav bald")
+  assert "policy_reward_std" not in merged and len(merged["returns"]) == 3
+  assert mine["policy_reward_std"] == [[0.9, 1.1]]                       # the input is unchanged
