@@ -9,59 +9,55 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
 import slim_wheels  # noqa: E402
 
 
+def _packed_wheel(path, dist, keep, gone, byte):
+  """A wheel at ``path`` holding ``keep + gone`` (100 bytes of ``byte`` each) and a RECORD
+  listing them; returns the RECORD's name."""
+  record = f"{dist}.dist-info/RECORD"
+  with zipfile.ZipFile(path, "w") as z:
+    for name in keep + gone:
+      z.writestr(name, byte * 100)
+    z.writestr(record, "\n".join(f"{n},sha256=0,100" for n in keep + gone) + f"\n{record},,\n")
+  return record
+
+
+def _kept(path, keep, record):
+  """Asserts the wheel at ``path`` holds exactly ``keep`` and its RECORD, which lists them."""
+  with zipfile.ZipFile(path) as z:
+    assert sorted(z.namelist()) == sorted(keep + [record])
+    assert [l.split(",")[0] for l in z.read(record).decode().split()] == keep + [record]
+
+
 def test_drops_viewer_packages_mujocos_viewers_mjxs_test_models_and_tfps_numpy_with_their_record_lines(tmp_path):
   keep = ["mujoco/__init__.py", "mujoco/libmujoco.so.3", "mujoco/include/mujoco/experimental/a.h"]
   gone = ["mujoco/experimental/studio/ux.so", "mujoco/_simulate.cpython-312.so",
           "mujoco/_render_filament.cpython-312.so"]
-  record = "mujoco-3.0.dist-info/RECORD"
   whl = tmp_path / "mujoco-3.0-cp312-cp312-linux_x86_64.whl"
-  with zipfile.ZipFile(whl, "w") as z:
-    for name in keep + gone:
-      z.writestr(name, b"x" * 100)
-    z.writestr(record, "\n".join(f"{n},sha256=0,100" for n in keep + gone) + f"\n{record},,\n")
+  record = _packed_wheel(whl, "mujoco-3.0", keep, gone, b"x")
   # MJX's wheel loses its test models only; mujoco's rule does not apply to it, nor its to
   # mujoco's (their names differ by "-" and "_").
   mjx_keep = ["mujoco/mjx/__init__.py", "mujoco/mjx/_src/io.py", "mujoco/mjx/_simulate.py",
               "mujoco/mjx/third_party/mujoco_warp/test_data/a.xml"]
   mjx_gone = ["mujoco/mjx/test_data/humanoid/humanoid.xml", "mujoco/mjx/test_data/a.stl"]
-  mjx_record = "mujoco_mjx-3.0.dist-info/RECORD"
   mjx = tmp_path / "mujoco_mjx-3.0-py3-none-any.whl"
-  with zipfile.ZipFile(mjx, "w") as z:
-    for name in mjx_keep + mjx_gone:
-      z.writestr(name, b"y" * 100)
-    z.writestr(mjx_record, "\n".join(f"{n},sha256=0,100" for n in mjx_keep + mjx_gone)
-               + f"\n{mjx_record},,\n")
+  mjx_record = _packed_wheel(mjx, "mujoco_mjx-3.0", mjx_keep, mjx_gone, b"y")
   # TFP's wheel loses its NumPy substrate; the JAX one, which distrax imports, stays.
   tfp_keep = ["tensorflow_probability/__init__.py",
               "tensorflow_probability/substrates/jax/__init__.py",
               "tensorflow_probability/python/internal/numpy.py"]
   tfp_gone = ["tensorflow_probability/substrates/numpy/__init__.py",
               "tensorflow_probability/substrates/numpy/distributions/normal.py"]
-  tfp_record = "tfp_nightly-0.26.0.dist-info/RECORD"
   tfp = tmp_path / "tfp_nightly-0.26.0-py2.py3-none-any.whl"
-  with zipfile.ZipFile(tfp, "w") as z:
-    for name in tfp_keep + tfp_gone:
-      z.writestr(name, b"z" * 100)
-    z.writestr(tfp_record, "\n".join(f"{n},sha256=0,100" for n in tfp_keep + tfp_gone)
-               + f"\n{tfp_record},,\n")
+  tfp_record = _packed_wheel(tfp, "tfp_nightly-0.26.0", tfp_keep, tfp_gone, b"z")
   (tmp_path / "glfw-2.11.1-py3-none-any.whl").write_bytes(b"")
   (tmp_path / "brax-0.14.2-py3-none-any.whl").write_bytes(b"")
   assert slim_wheels.main([str(tmp_path)]) == 0
   assert sorted(p.name for p in tmp_path.iterdir()) == [
       "brax-0.14.2-py3-none-any.whl", whl.name, mjx.name, tfp.name]
-  with zipfile.ZipFile(whl) as z:
-    assert sorted(z.namelist()) == sorted(keep + [record])
-    lines = z.read(record).decode().split()
-  assert [l.split(",")[0] for l in lines] == keep + [record]
+  _kept(whl, keep, record)
+  _kept(mjx, mjx_keep, mjx_record)
+  _kept(tfp, tfp_keep, tfp_record)
   with zipfile.ZipFile(mjx) as z:
-    assert sorted(z.namelist()) == sorted(mjx_keep + [mjx_record])
-    assert [l.split(",")[0] for l in z.read(mjx_record).decode().split()] == (
-        mjx_keep + [mjx_record])
     assert z.read("mujoco/mjx/_src/io.py") == b"y" * 100
-  with zipfile.ZipFile(tfp) as z:
-    assert sorted(z.namelist()) == sorted(tfp_keep + [tfp_record])
-    assert [l.split(",")[0] for l in z.read(tfp_record).decode().split()] == (
-        tfp_keep + [tfp_record])
 
 
 def _wheel(path, dist, requires):
