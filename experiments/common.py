@@ -275,7 +275,8 @@ def run_curve(built: Built, seed: int, seeds: int, eval_envs: int, label: str = 
   ev = make_evaluator(built, eval_envs)
   is_loop = hasattr(state, "queries")
   returns = [np.asarray(ev(state.policy, jax.vmap(lambda k: jax.random.fold_in(k, 0))(k_eval)))]
-  cycles, queries, acc, corr, train_ret, reward_std = [0], [0], [], [], [], []
+  cycles, queries = [0], [0]
+  per_chunk = {field: [] for field in SEED_AXIS1}  # [C][S] each, from the metrics in CHUNK_METRICS
   if snapshot:
     snapshot(0, state)
   compile_s, done = None, 0
@@ -289,29 +290,33 @@ def run_curve(built: Built, seed: int, seeds: int, eval_envs: int, label: str = 
     r = np.asarray(ev(state.policy, jax.vmap(lambda k: jax.random.fold_in(k, done))(k_eval)))
     returns.append(r)
     cycles.append(done)
-    train_ret.append(np.nanmean(m["episode_return"], axis=1).tolist())
-    if "policy_reward_std" in m:
-      reward_std.append(np.nanmean(m["policy_reward_std"], axis=1).tolist())
+    for field, metric in CHUNK_METRICS.items():
+      if metric in m:
+        per_chunk[field].append(np.nanmean(m[metric], axis=1).tolist())
     if is_loop:
       queries.append(int(np.asarray(state.queries).mean()))
-      acc.append(np.nanmean(m["heldout_accuracy"], axis=1).tolist())
-      corr.append(np.nanmean(m["return_correlation"], axis=1).tolist())
     if snapshot:
       snapshot(done, state)
     lab = f" labels {queries[-1]:4d}" if is_loop else ""
     log(f"{label} cycle {done:4d}/{built.cycles}{lab} eval return {r.mean():9.2f} "
         f"(seeds {np.round(r, 1).tolist()}) {time.perf_counter() - t0:6.0f}s")
     if partial and done < built.cycles:
-      partial(_result(built, cycles, queries, returns, train_ret, acc, corr, is_loop, t0,
-                      compile_s, complete=False, reward_std=reward_std))
-  return _result(built, cycles, queries, returns, train_ret, acc, corr, is_loop, t0, compile_s,
-                 reward_std=reward_std)
+      partial(_result(built, cycles, queries, returns, per_chunk, is_loop, t0, compile_s,
+                      complete=False))
+  return _result(built, cycles, queries, returns, per_chunk, is_loop, t0, compile_s)
 
 
 # Per-seed fields of a run's result: ``returns`` is [S][C+1]; the others are [C][S].
 SEED_AXIS0 = ("returns",)
-SEED_AXIS1 = ("train_episode_return", "heldout_accuracy", "return_correlation",
-              "policy_reward_std")
+# Each [C][S] field -> the compiled cycle's metric it averages over a chunk's cycles, per seed.
+# policy_reward_std: the std of the normalised reward PPO got; near 1 while the running moments
+# keep up with r_hat, off 1 after a refit moved r_hat. A metric the program does not report
+# (the loop's own ones under true-reward PPO) leaves its field out.
+CHUNK_METRICS = {"train_episode_return": "episode_return",
+                 "heldout_accuracy": "heldout_accuracy",
+                 "return_correlation": "return_correlation",
+                 "policy_reward_std": "policy_reward_std"}
+SEED_AXIS1 = tuple(CHUNK_METRICS)
 
 
 def split_twin(result: dict) -> tuple[dict, dict]:
@@ -328,23 +333,19 @@ def split_twin(result: dict) -> tuple[dict, dict]:
   return parts
 
 
-def _result(built, cycles, queries, returns, train_ret, acc, corr, is_loop, t0, compile_s,
-            complete=True, reward_std=()) -> dict:
+def _result(built, cycles, queries, returns, per_chunk, is_loop, t0, compile_s,
+            complete=True) -> dict:
   labels = built.labels_at_cycle(np.asarray(cycles))
   if is_loop:
     assert list(labels) == queries, (labels, queries)  # the schedule is exact
   out = {"cycles": cycles, "labels": labels.tolist(),
          "env_steps": (np.asarray(cycles) * built.steps_per_cycle).tolist(),
-         "returns": np.stack(returns, 1).tolist(), "train_episode_return": train_ret,
+         "returns": np.stack(returns, 1).tolist(),
+         "train_episode_return": per_chunk["train_episode_return"],
          "wall_s": round(time.perf_counter() - t0, 1),
          "first_chunk_s": round(compile_s or 0.0, 1), "complete": complete}
-  if is_loop:
-    out["heldout_accuracy"] = acc
-    out["return_correlation"] = corr
-    if reward_std:
-      # The std of the normalised reward PPO got, per chunk (mean over its cycles) and seed:
-      # near 1 while the running moments keep up with r_hat; off 1 after a refit moved r_hat.
-      out["policy_reward_std"] = reward_std
+  if is_loop:  # the loop's own fields, those its program reported (CHUNK_METRICS)
+    out.update({field: rows for field, rows in per_chunk.items() if rows and field not in out})
   return out
 
 
