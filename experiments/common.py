@@ -315,7 +315,11 @@ SEED_AXIS0 = ("returns",)
 CHUNK_METRICS = {"train_episode_return": "episode_return",
                  "heldout_accuracy": "heldout_accuracy",
                  "return_correlation": "return_correlation",
-                 "policy_reward_std": "policy_reward_std"}
+                 "policy_reward_std": "policy_reward_std",
+                 "reward_scale": "reward_scale",
+                 "value_loss": "value_loss",
+                 "tie_share": "tie_share",
+                 "asked_return_gap": "asked_return_gap"}
 SEED_AXIS1 = tuple(CHUNK_METRICS)
 
 

@@ -15,7 +15,10 @@ reports progress between such chunks. Each round asks exactly ``labels_per_round
 queries (the mask of a static top-t), so a run asks exactly ``label_budget``; "can't tell"
 answers are counted and dropped. Before the new labels are learned, the current model's accuracy
 on them is measured (held-out by construction), with the Pearson correlation between predicted
-and true returns of the round's candidate segments.
+and true returns of the round's candidate segments, the share of the round's kept labels that
+are ties (``tie_share``) and the mean true-return gap of the asked pairs
+(``asked_return_gap``); every cycle reports ``reward_scale``, the running standard deviation
+that divides raw r_hat before the policy sees it.
 
 A human teacher answers on the host, so with one the labelling cycles are split at the labelling
 boundary: ``ask(state, key)`` runs the cycle up to the chosen pairs (a ``LabelRequest``, with the
@@ -401,6 +404,14 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
     decided = keep & (mu[:, 0] != mu[:, 1])
     correct = jnp.where(mu[:, 0] > mu[:, 1], p_left > 0.5, p_left < 0.5)
     accuracy = jnp.sum(correct & decided) / jnp.maximum(jnp.sum(decided), 1)
+    # What the asked pairs were: the share of kept labels that are ties, and the mean true-return
+    # gap |R(sigma^1) - R(sigma^2)| of the asked pairs (close calls have small gaps).
+    n_keep = jnp.sum(keep)
+    tie_share = jnp.where(n_keep > 0, jnp.sum(keep & ~decided) / jnp.maximum(n_keep, 1), NAN)
+    gap = jnp.abs(query.true_reward1.sum(-1) - query.true_reward2.sum(-1))                  # [t]
+    n_asked = jnp.sum(asked)
+    asked_gap = jnp.where(n_asked > 0, jnp.sum(jnp.where(asked, gap, 0.0))
+                          / jnp.maximum(n_asked, 1), NAN)
     labels = add(state.labels, query.seg1, query.seg2, mu, keep)
     reward, fit_metrics = reward_model.fit(state.reward, labels, keys.fit, loop.reward_fit_steps)
     label_model = selector.fit_label_model(reward.params, labels, keys.tie)
@@ -412,7 +423,9 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
                "return_correlation": request.return_correlation,
                "reward_loss": fit_metrics["loss"][-1], "top_score": query.score[0],
                "log_tie": label_model.log_tie, "explore_share": request.explore_share,
-               "explore_candidates": request.explore_candidates}
+               "explore_candidates": request.explore_candidates,
+               "tie_share": tie_share.astype(jnp.float32),
+               "asked_return_gap": asked_gap.astype(jnp.float32)}
     return state, metrics
 
   def label_round(state: CycleState, data, k_label: PRNGKey, cycle: jax.Array):
@@ -427,7 +440,8 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
     nan = jnp.asarray(NAN, jnp.float32)
     return state, {"heldout_accuracy": nan, "return_correlation": nan, "reward_loss": nan,
                    "top_score": nan, "log_tie": state.label_model.log_tie,
-                   "explore_share": nan, "explore_candidates": nan}
+                   "explore_share": nan, "explore_candidates": nan, "tie_share": nan,
+                   "asked_return_gap": nan}
 
   def act(state: CycleState, keys: _CycleKeys, record_qpos: bool = False):
     env_state, data = collect(env, lambda o, k: optimizer.act(state.policy, o, k), state.env,
@@ -447,7 +461,9 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
     # reward_input_absmax: the largest |entry| of r_hat's observation input in the batch
     # (standardised where normalize_inputs): how far the policy's states lie from those that
     # fixed the standardisation.
+    # reward_scale: sqrt of the running variance that divides raw r_hat (its scale for RL).
     reward_metrics = {"policy_reward_std": jnp.std(reward),
+                      "reward_scale": jnp.sqrt(reward_norm.var),
                       "policy_reward_absmax": jnp.max(jnp.abs(reward)),
                       "reward_input_absmax": jnp.max(jnp.abs(seen.obs))}
     return state, data, {**policy_metrics, **reward_metrics, **episode_stats(data)}

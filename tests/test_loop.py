@@ -105,6 +105,15 @@ def test_cycle_uses_exactly_its_budget_and_seeds_match():
   acc = np.asarray(metrics["heldout_accuracy"][0])
   assert np.isnan(acc[1::2]).all() and np.isfinite(np.asarray(metrics["reward_loss"][0, ::2])).all()
   assert np.isnan(np.asarray(metrics["explore_share"])).all()   # no exploration branch
+  # tie_share is the round's share of ties among its kept labels: rounds 0, 1, 2 wrote buffer
+  # entries 0-3, 4-7, 8-11 (no can't-tell), so it is read back from the stored mu.
+  mu = np.asarray(final.labels.mu[0, :12]).reshape(3, 4, 2)
+  np.testing.assert_allclose(np.asarray(metrics["tie_share"][0, ::2]),
+                             (mu[..., 0] == mu[..., 1]).mean(-1))
+  gap = np.asarray(metrics["asked_return_gap"][0])
+  assert (gap[::2] >= 0).all() and np.isnan(gap[1::2]).all()
+  scale = np.asarray(metrics["reward_scale"])
+  assert np.isfinite(scale).all() and (scale > 0).all()
   # Seed 1 run alone (not vmapped) matches its slot in the vmapped run.
   alone, m_alone = jax.jit(cycle.run)(jax.tree.map(lambda x: x[1], states), cycle_keys[1])
   for a, b in zip(jax.tree.leaves(alone.reward.params), jax.tree.leaves(final.reward.params)):
