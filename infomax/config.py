@@ -443,6 +443,14 @@ class QueryConfig:
   over (a random seed set, as pool-based active learning often starts): the scheme's scores
   mean little while the model has seen few labels. 0 (default): the scheme from the first
   round, as the seed does."""
+  random_share: float = 0.0
+  """0 (default): every asked pair is the scheme's. s in (0, 1): in the scheme's rounds (after
+  ``random_rounds``) a share s of the asked pairs are uniformly random ones instead, the rest
+  the scheme's best in order: slot i of the top t is random where floor((i + 1) s) >
+  floor(i s), so the first n slots hold floor(n s) random pairs whatever n the round asks
+  (``candidates.mix_random``). An uncertainty rule asks close calls (point_nav's BALD asked
+  pairs with a true-return gap of about 3 against random's 7, experiments/README.md,
+  2026-12-25); the random share keeps some wide-gap pairs in every batch."""
   segment_reuse_penalty: float = 1.0
   """Batch diversity of the top t: 1 (default) takes the t best pairs, as the seed does; below 1,
   a greedy pick multiplies a pair's score by this factor for every chosen pair it shares a
@@ -478,6 +486,9 @@ class QueryConfig:
     _check(self.power_beta is None or self.power_beta > 0, "power_beta", self.power_beta,
            "None or a number > 0")
     _check(self.random_rounds >= 0, "random_rounds", self.random_rounds, "an integer >= 0")
+    _check(0 <= self.random_share < 1, "random_share", self.random_share, "0 <= value < 1")
+    _check(not self.joint_batch or self.random_share == 0, "random_share", self.random_share,
+           "0 with joint_batch=True")
     _check(0 <= self.segment_reuse_penalty <= 1, "segment_reuse_penalty",
            self.segment_reuse_penalty, "0 <= value <= 1")
     _check(not self.joint_batch or self.scheme == "infogain", "joint_batch", self.joint_batch,
@@ -489,7 +500,7 @@ class QueryConfig:
     """The rule of the first ``random_rounds`` rounds: uniformly random pairs, top t (no power
     draws, no joint batch), the candidates as this config's."""
     return dataclasses.replace(self, scheme="random", power_beta=None, joint_batch=False,
-                               random_rounds=0)
+                               random_rounds=0, random_share=0.0)
 
   @property
   def pairs_per_round(self) -> int:

@@ -594,6 +594,29 @@ def test_select_top_known_answer():
   np.testing.assert_array_equal(valid, [True, True, False])
 
 
+def test_mix_random_known_answers():
+  from infomax.query.candidates import mix_random
+
+  # All 6 pairs of 4 segments, and (1, 0) again: the mirror of (0, 1).
+  pairs = jnp.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3], [1, 0]])
+  index, valid = jnp.array([5, 0, 3, 1]), jnp.ones(4, bool)
+  mix = jax.jit(mix_random, static_argnums=4)
+  # share 1/2: slots scheme, random, scheme, random; the scheme's 5 and 0 keep their order, and
+  # the random slots take the two pairs left, 2 and 4 (6 is 0's mirror, so never).
+  for k in range(6):
+    got, ok = mix(index, valid, pairs, jax.random.PRNGKey(k), 0.5)
+    got = np.asarray(got)
+    assert got[0] == 5 and got[2] == 0 and sorted(got[1::2]) == [2, 4] and bool(ok.all())
+  # share 1/4: only the last of 4 slots is random: floor(4 / 4) = 1 > floor(3 / 4) = 0.
+  got, _ = mix(index, valid, pairs, jax.random.PRNGKey(0), 0.25)
+  np.testing.assert_array_equal(np.asarray(got)[:3], [5, 0, 3])
+  assert int(got[3]) in (2, 4)
+  # Fewer pairs left than random slots: the extra slot is marked invalid.
+  got, ok = mix(jnp.array([5, 0, 3, 1, 2]), jnp.ones(5, bool), pairs, jax.random.PRNGKey(0), 0.5)
+  np.testing.assert_array_equal(np.asarray(ok), [True, True, True, False, True])
+  assert int(got[1]) == 4
+
+
 def test_select_diverse_known_answers_and_penalty_one_is_top():
   pairs = jnp.array([[0, 1], [0, 2], [2, 3], [1, 3]])
   scores = jnp.array([1.0, 0.9, 0.5, 0.4])
@@ -782,6 +805,32 @@ def test_query_selector_power_acquisition_round():
   # A draw, not the deterministic top 3: different keys give different batches.
   assert len({tuple(np.asarray(q.index)) for q in picks}) > 1
   assert select._cache_size() == 1
+
+
+def test_query_selector_random_share_keeps_the_scheme_top_in_its_slots():
+  reward_cfg = RewardConfig(model="ensemble", hidden=(8,), ensemble_size=3)
+  params = jax.jit(make_reward_model(reward_cfg, 3).init)(jax.random.PRNGKey(0)).params
+  data = _rollout(10, 3, jnp.zeros((10, 3)))
+  data = data._replace(obs=data.obs + jax.random.normal(jax.random.PRNGKey(1), data.obs.shape))
+  candidates = PROPOSE(data, jax.random.PRNGKey(2))
+  cfg = dict(SELECTOR_CFG, top_t=4)
+  plain = make_query_selector(QueryConfig(scheme="bald", **cfg), reward_cfg)
+  mixed = make_query_selector(QueryConfig(scheme="bald", random_share=0.5, **cfg), reward_cfg)
+  lm0 = plain.init_label_model()
+  top = np.asarray(jax.jit(plain.select)(params, lm0, candidates, jax.random.PRNGKey(3)).index)
+  select = jax.jit(mixed.select)
+  picks = [np.asarray(select(params, lm0, candidates, jax.random.PRNGKey(k)).index)
+           for k in range(6)]
+  pairs = np.asarray(candidates.pairs)
+  for got in picks:
+    # BALD over the members does not use the key: slots 0 and 2 are its first two picks.
+    np.testing.assert_array_equal(got[0::2], top[:2])
+    assert len({tuple(sorted(p)) for p in pairs[got]}) == 4
+  assert len({tuple(p[1::2]) for p in picks}) > 1          # the random slots are draws
+  assert select._cache_size() == 1
+  with pytest.raises(ValueError, match="^random_share=1"):
+    QueryConfig(random_share=1.0)
+  assert QueryConfig(scheme="bald", random_share=0.5).warmup().random_share == 0
 
 
 def test_query_selector_rejects_a_mismatched_model():

@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from infomax.reward.networks import reward_inputs
 from infomax.types import PRNGKey, Transition
@@ -185,6 +186,39 @@ def _competing_scores(scores: jax.Array, pairs: jax.Array) -> jax.Array:
   sorted_key = pair_key[order]
   repeated = jnp.concatenate([jnp.zeros((1,), bool), sorted_key[1:] == sorted_key[:-1]])
   return jnp.where(jnp.zeros_like(repeated).at[order].set(repeated), -jnp.inf, s)
+
+
+def mix_random(index: jax.Array, valid: jax.Array, pairs: jax.Array, key: PRNGKey,
+               share: float) -> tuple[jax.Array, jax.Array]:
+  """A scheme's top t with a share of its slots given to uniformly random pairs.
+
+  Slot i (0-based) is random where floor((i + 1) share) > floor(i share), so every prefix of n
+  slots holds floor(n share) random pairs; the other slots take the scheme's picks in order.
+  The random pairs are ``select_top`` of uniform scores over the candidates, leaving out every
+  pair (either order) among the scheme's t picks, so no pair is asked twice.
+
+  Args:
+    index: the scheme's picks, [t] int, best first; valid: [t] bool.
+    pairs: the candidate pairs, [N, 2] int.
+    key: PRNG key of the random pairs.
+    share: in [0, 1), static.
+
+  Returns:
+    ``(index, valid)``, [t] each.
+  """
+  t = index.shape[0]
+  slot = np.arange(t)
+  is_random = np.floor((slot + 1) * share) > np.floor(slot * share)             # [t], static
+  random_before = np.cumsum(is_random) - is_random
+  scheme_before = slot - random_before
+  lo, hi = jnp.minimum(pairs[:, 0], pairs[:, 1]), jnp.maximum(pairs[:, 0], pairs[:, 1])
+  pair_key = lo * (jnp.max(hi) + 1) + hi                                          # [N]
+  taken = jnp.any(pair_key[:, None] == pair_key[index][None, :], axis=1)          # [N]
+  u = jnp.where(taken, -jnp.inf, jax.random.uniform(key, pair_key.shape))
+  r_index, r_valid = select_top(u, pairs, t)
+  mixed = jnp.where(is_random, r_index[random_before], index[scheme_before])
+  mixed_valid = jnp.where(is_random, r_valid[random_before], valid[scheme_before])
+  return mixed.astype(jnp.int32), mixed_valid
 
 
 def power_scores(scores: jax.Array, key: PRNGKey, beta: float) -> jax.Array:

@@ -203,6 +203,8 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
           params, segments.features, candidates.pairs, key, label_model.log_tie,
           num_samples=cfg.num_samples, top_t=cfg.top_t, noise=noise, power_beta=cfg.power_beta)
       return _query(candidates, index, valid, gain)
+    if cfg.random_share > 0:  # only then, as for power_beta
+      key, k_mix = jax.random.split(key)
     scores = score_segments(params, label_model, segments.features, candidates.pairs, key)
     ranked = scores if cfg.power_beta is None else cand.power_scores(scores, k_power,
                                                                      cfg.power_beta)
@@ -211,6 +213,8 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
                                          cfg.num_candidates, cfg.segment_reuse_penalty)
     else:
       index, valid = cand.select_top(ranked, candidates.pairs, cfg.top_t)
+    if cfg.random_share > 0:
+      index, valid = cand.mix_random(index, valid, candidates.pairs, k_mix, cfg.random_share)
     return _query(candidates, index, valid, scores[index])
 
   return QuerySelector(init_label_model=init_label_model, fit_label_model=fit_label_model,
