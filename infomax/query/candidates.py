@@ -177,11 +177,16 @@ def distinct_pairs(pairs: jax.Array) -> jax.Array:
   return _competing_scores(jnp.zeros(pairs.shape[:1]), pairs) > -jnp.inf
 
 
+def _unordered_keys(pairs: jax.Array) -> tuple[jax.Array, jax.Array]:
+  """[N] int keys equal for (i, j) and (j, i), and [N] bool: which pairs are self-pairs."""
+  lo, hi = jnp.minimum(pairs[:, 0], pairs[:, 1]), jnp.maximum(pairs[:, 0], pairs[:, 1])
+  return lo * (jnp.max(hi) + 1) + hi, lo == hi
+
+
 def _competing_scores(scores: jax.Array, pairs: jax.Array) -> jax.Array:
   """``scores`` with -inf for self-pairs, NaNs and all but the best copy of a repeated pair."""
-  lo, hi = jnp.minimum(pairs[:, 0], pairs[:, 1]), jnp.maximum(pairs[:, 0], pairs[:, 1])
-  pair_key = lo * (jnp.max(hi) + 1) + hi
-  s = jnp.where(jnp.isnan(scores) | (lo == hi), -jnp.inf, scores)
+  pair_key, is_self = _unordered_keys(pairs)
+  s = jnp.where(jnp.isnan(scores) | is_self, -jnp.inf, scores)
   order = jnp.lexsort((-s, pair_key))  # By pair, then best score first.
   sorted_key = pair_key[order]
   repeated = jnp.concatenate([jnp.zeros((1,), bool), sorted_key[1:] == sorted_key[:-1]])
@@ -211,8 +216,7 @@ def mix_random(index: jax.Array, valid: jax.Array, pairs: jax.Array, key: PRNGKe
   is_random = np.floor((slot + 1) * share) > np.floor(slot * share)             # [t], static
   random_before = np.cumsum(is_random) - is_random
   scheme_before = slot - random_before
-  lo, hi = jnp.minimum(pairs[:, 0], pairs[:, 1]), jnp.maximum(pairs[:, 0], pairs[:, 1])
-  pair_key = lo * (jnp.max(hi) + 1) + hi                                          # [N]
+  pair_key, _ = _unordered_keys(pairs)                                           # [N]
   taken = jnp.any(pair_key[:, None] == pair_key[index][None, :], axis=1)          # [N]
   u = jnp.where(taken, -jnp.inf, jax.random.uniform(key, pair_key.shape))
   r_index, r_valid = select_top(u, pairs, t)
