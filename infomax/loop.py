@@ -48,7 +48,7 @@ from infomax.reward.model import RewardModel, make_reward_model
 from infomax.reward.policy_reward import PolicyReward, RewardNormalizer, make_policy_reward
 from infomax.reward.preference import ANSWER_CANT_TELL, answer_to_label, preference_probability
 from infomax.reward.train import RewardState
-from infomax.rollout import ActFn, collect, episode_stats
+from infomax.rollout import ActFn, collect, episode_stats, masked_mean
 from infomax.types import PRNGKey, Transition
 
 NAN = float("nan")
@@ -403,15 +403,9 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
     p_left = preference_probability(pred[:, 0].sum(-1), pred[:, 1].sum(-1)).mean(0)   # [t]
     decided = keep & (mu[:, 0] != mu[:, 1])
     correct = jnp.where(mu[:, 0] > mu[:, 1], p_left > 0.5, p_left < 0.5)
-    accuracy = jnp.sum(correct & decided) / jnp.maximum(jnp.sum(decided), 1)
     # What the asked pairs were: the share of kept labels that are ties, and the mean true-return
     # gap |R(sigma^1) - R(sigma^2)| of the asked pairs (close calls have small gaps).
-    n_keep = jnp.sum(keep)
-    tie_share = jnp.where(n_keep > 0, jnp.sum(keep & ~decided) / jnp.maximum(n_keep, 1), NAN)
     gap = jnp.abs(query.true_reward1.sum(-1) - query.true_reward2.sum(-1))                  # [t]
-    n_asked = jnp.sum(asked)
-    asked_gap = jnp.where(n_asked > 0, jnp.sum(jnp.where(asked, gap, 0.0))
-                          / jnp.maximum(n_asked, 1), NAN)
     labels = add(state.labels, query.seg1, query.seg2, mu, keep)
     reward, fit_metrics = reward_model.fit(state.reward, labels, keys.fit, loop.reward_fit_steps)
     label_model = selector.fit_label_model(reward.params, labels, keys.tie)
@@ -419,13 +413,13 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
         reward=reward, labels=labels, label_model=label_model,
         queries=state.queries + jnp.sum(asked, dtype=jnp.int32),
         skipped=state.skipped + jnp.sum(asked & (answer == ANSWER_CANT_TELL), dtype=jnp.int32))
-    metrics = {"heldout_accuracy": jnp.where(jnp.sum(decided) > 0, accuracy, NAN),
+    metrics = {"heldout_accuracy": masked_mean(correct, decided),
                "return_correlation": request.return_correlation,
                "reward_loss": fit_metrics["loss"][-1], "top_score": query.score[0],
                "log_tie": label_model.log_tie, "explore_share": request.explore_share,
                "explore_candidates": request.explore_candidates,
-               "tie_share": tie_share.astype(jnp.float32),
-               "asked_return_gap": asked_gap.astype(jnp.float32)}
+               "tie_share": masked_mean(~decided, keep),
+               "asked_return_gap": masked_mean(gap, asked)}
     return state, metrics
 
   def label_round(state: CycleState, data, k_label: PRNGKey, cycle: jax.Array):

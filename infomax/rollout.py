@@ -74,11 +74,13 @@ def episode_stats(data: Transition) -> dict[str, jax.Array]:
   ``m``, ``final_m`` (its value at the last step of the episode).
   """
   done = data.done if data.full_episode is None else data.done * data.full_episode
-  n = done.sum()
-
-  def masked_mean(x):
-    return jnp.where(n > 0, (x * done).sum() / jnp.maximum(n, 1), jnp.nan)
-
-  stats = {"episodes": n, "episode_return": masked_mean(data.episode_return)}
-  stats.update({f"final_{k}": masked_mean(v) for k, v in data.metrics.items()})
+  stats = {"episodes": done.sum(), "episode_return": masked_mean(data.episode_return, done)}
+  stats.update({f"final_{k}": masked_mean(v, done) for k, v in data.metrics.items()})
   return stats
+
+
+def masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
+  """sum(x * mask) / sum(mask) for a 0/1 (or bool) ``mask`` of ``x``'s shape; NaN where the mask
+  is empty."""
+  n = mask.sum()
+  return jnp.where(n > 0, (x * mask).sum() / jnp.maximum(n, 1), jnp.nan)
