@@ -451,6 +451,10 @@ class QueryConfig:
   (``candidates.mix_random``). An uncertainty rule asks close calls (point_nav's BALD asked
   pairs with a true-return gap of about 3 against random's 7, experiments/README.md,
   2026-12-25); the random share keeps some wide-gap pairs in every batch."""
+  random_share_rounds: int | None = None
+  """None (default): ``random_share`` applies in every scheme round. k >= 1: only in the first k
+  scheme rounds after ``random_rounds``, a softer switch from random pairs to the scheme's;
+  later rounds ask the scheme's pairs alone."""
   segment_reuse_penalty: float = 1.0
   """Batch diversity of the top t: 1 (default) takes the t best pairs, as the seed does; below 1,
   a greedy pick multiplies a pair's score by this factor for every chosen pair it shares a
@@ -489,6 +493,10 @@ class QueryConfig:
     _check(0 <= self.random_share < 1, "random_share", self.random_share, "0 <= value < 1")
     _check(not self.joint_batch or self.random_share == 0, "random_share", self.random_share,
            "0 with joint_batch=True")
+    _check(self.random_share_rounds is None or self.random_share_rounds >= 1,
+           "random_share_rounds", self.random_share_rounds, "None or an integer >= 1")
+    _check(self.random_share_rounds is None or self.random_share > 0, "random_share_rounds",
+           self.random_share_rounds, "None while random_share=0 (there is no share to limit)")
     _check(0 <= self.segment_reuse_penalty <= 1, "segment_reuse_penalty",
            self.segment_reuse_penalty, "0 <= value <= 1")
     _check(not self.joint_batch or self.scheme == "infogain", "joint_batch", self.joint_batch,
@@ -500,7 +508,7 @@ class QueryConfig:
     """The rule of the first ``random_rounds`` rounds: uniformly random pairs, top t (no power
     draws, no joint batch), the candidates as this config's."""
     return dataclasses.replace(self, scheme="random", power_beta=None, joint_batch=False,
-                               random_rounds=0, random_share=0.0)
+                               random_rounds=0, random_share=0.0, random_share_rounds=None)
 
   @property
   def pairs_per_round(self) -> int:

@@ -370,9 +370,12 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
     candidates = selector.propose(reward_view(data, state.feature_norm, reward_cfg), keys.propose)
     # Under run_seeds' vmap a per-seed random_rounds makes this a select: both rules are
     # scored every round (random's scores are one uniform draw).
-    query = jax.lax.cond(cycle // loop.label_every < state.random_rounds, warmup.select,
-                         selector.select, state.reward.params, state.label_model, candidates,
-                         keys.select)
+    rnd = cycle // loop.label_every
+    # QueryConfig.random_share_rounds: the share only in the first k scheme rounds.
+    mix = (True if query_cfg.random_share_rounds is None
+           else rnd < state.random_rounds + query_cfg.random_share_rounds)
+    query = jax.lax.cond(rnd < state.random_rounds, warmup.select, selector.select,
+                         state.reward.params, state.label_model, candidates, keys.select, mix)
     asked = query.valid & (jnp.arange(top_t) < n)
     seg = candidates.segments
     seg_pred = reward_model.mean(state.reward.params, seg.features).sum(-1)

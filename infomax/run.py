@@ -220,6 +220,10 @@ def _batch_rule(query) -> str:
     rule += ", each pick's score given the earlier picks (joint batch)"
   first = (f"random pairs in the first {query.random_rounds} round(s), then "
            if query.random_rounds else "")
+  if query.random_share:
+    rounds = ("" if query.random_share_rounds is None
+              else f" in its first {query.random_share_rounds} round(s)")
+    rule += f", a share {query.random_share:g} of each batch random{rounds}"
   return f"{first}{query.scheme}, {rule}"
 
 

@@ -251,6 +251,25 @@ def test_random_rounds_ask_random_pairs_then_the_scheme():
   assert not np.array_equal(warm[0][:4], ig[0][:4])
 
 
+def test_random_share_rounds_limits_the_share_to_the_first_scheme_rounds():
+  # BALD over an ensemble's members (no key in its scores), half of each batch random; with
+  # random_share_rounds=1 only the first round mixes. Round 0 (4 labels) is the same in both,
+  # so is everything up to round 1's scores; there the limited run asks BALD's top 4, and the
+  # mixed run's scheme slots 0 and 2 hold the first two of them (candidates.mix_random).
+  def labels(**kw):
+    cycle = _small_cycle(num_cycles=4, budget=8, scheme="bald", model="ensemble",
+                         random_share=0.5, **kw)
+    state = cycle.init(jax.random.PRNGKey(0))
+    final, _ = jax.jit(cycle.run)(state, jax.random.split(jax.random.PRNGKey(1), 4))
+    assert int(final.labels.count) == 8
+    return np.concatenate([final.labels.seg1[:8], final.labels.seg2[:8]], axis=-1)
+
+  mixed, limited = labels(), labels(random_share_rounds=1)
+  np.testing.assert_array_equal(limited[:4], mixed[:4])
+  np.testing.assert_array_equal(limited[4:6], mixed[4:7:2])
+  assert not np.array_equal(limited[4:], mixed[4:])
+
+
 def test_as_random_scheme_runs_random_querying_inside_the_schemes_program():
   # Two seeds of one infogain program, the second set by as_random_scheme, both from the same
   # key: the second asks what a random-scheme cycle asks from that key (same labels over two

@@ -827,7 +827,17 @@ def test_query_selector_random_share_keeps_the_scheme_top_in_its_slots():
     np.testing.assert_array_equal(got[0::2], top[:2])
     assert len({tuple(sorted(p)) for p in pairs[got]}) == 4
   assert len({tuple(p[1::2]) for p in picks}) > 1          # the random slots are draws
-  assert select._cache_size() == 1
+  # mix=False (traced, as the loop passes it after QueryConfig.random_share_rounds): the plain top.
+  for k, got in enumerate(picks):
+    np.testing.assert_array_equal(
+        select(params, lm0, candidates, jax.random.PRNGKey(k), jnp.asarray(True)).index, got)
+    np.testing.assert_array_equal(
+        select(params, lm0, candidates, jax.random.PRNGKey(k), jnp.asarray(False)).index, top)
+  assert select._cache_size() == 2                        # the default and the traced flag
+  with pytest.raises(ValueError, match="^random_share_rounds=0"):
+    QueryConfig(scheme="bald", random_share=0.5, random_share_rounds=0)
+  with pytest.raises(ValueError, match="^random_share_rounds=2 .*random_share=0"):
+    QueryConfig(scheme="bald", random_share_rounds=2)
   with pytest.raises(ValueError, match="^random_share=1"):
     QueryConfig(random_share=1.0)
   assert QueryConfig(scheme="bald", random_share=0.5).warmup().random_share == 0

@@ -87,8 +87,9 @@ class QuerySelector(NamedTuple):
     score_segments: ``(params, label_model, segments [m, T, D], index [N, 2], key) -> [N]``: the
       scores of the pairs ``segments[index]``, equal to ``score`` on them up to float rounding,
       from per-segment returns (and gradients, for infogain) shared by all pairs of a segment.
-    select: ``(params, label_model, candidates, key) -> Query``: score (``score_segments``) and
-      keep the top t.
+    select: ``(params, label_model, candidates, key, mix=True) -> Query``: score
+      (``score_segments``) and keep the top t; with ``QueryConfig.random_share`` > 0, a share
+      of the slots random where ``mix`` (bool scalar, may be traced) is True, none where False.
   """
 
   init_label_model: Callable[[], lm.LabelModel]
@@ -96,7 +97,7 @@ class QuerySelector(NamedTuple):
   propose: Callable[[Transition, PRNGKey], Candidates]
   score: Callable[[Any, lm.LabelModel, jax.Array, PRNGKey], jax.Array]
   score_segments: Callable[[Any, lm.LabelModel, jax.Array, jax.Array, PRNGKey], jax.Array]
-  select: Callable[[Any, lm.LabelModel, Candidates, PRNGKey], Query]
+  select: Callable[..., Query]
 
 
 def _query(candidates: Candidates, index: jax.Array, valid: jax.Array,
@@ -192,7 +193,7 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
       return ensemble_disagreement_segments(params, segments, index, cfg.chunk_size)
     return random_scores(key, index.shape[0])
 
-  def select(params, label_model, candidates, key):
+  def select(params, label_model, candidates, key, mix=True):
     segments = candidates.segments
     if cfg.power_beta is not None:  # only then, so that the default's draws stay as they were
       key, k_power = jax.random.split(key)
@@ -214,7 +215,9 @@ def make_query_selector(cfg: QueryConfig, reward_cfg: RewardConfig) -> QuerySele
     else:
       index, valid = cand.select_top(ranked, candidates.pairs, cfg.top_t)
     if cfg.random_share > 0:
-      index, valid = cand.mix_random(index, valid, candidates.pairs, k_mix, cfg.random_share)
+      mixed, mixed_valid = cand.mix_random(index, valid, candidates.pairs, k_mix,
+                                           cfg.random_share)
+      index, valid = jnp.where(mix, mixed, index), jnp.where(mix, mixed_valid, valid)
     return _query(candidates, index, valid, scores[index])
 
   return QuerySelector(init_label_model=init_label_model, fit_label_model=fit_label_model,
