@@ -353,12 +353,30 @@ _RESOLVED_SPEC = ("scheme", "scale", "num_envs", "candidates", "eval_points", "q
                   "reward", "teacher")
 
 
+def _with_defaults(section: dict, cls) -> dict:
+  """A recorded config section with the fields it lacks at ``cls``'s defaults: a field added
+  after the run was recorded, whose default keeps the behaviour the run had (as
+  ``QueryConfig.random_share=0`` does)."""
+  out = dict(section)
+  for f in dataclasses.fields(cls):
+    if f.name not in out and f.default is not dataclasses.MISSING:
+      out[f.name] = json.loads(json.dumps(f.default))
+  return out
+
+
 def _settings(config: dict | None) -> dict | None:
-  """What a run computed, from its recorded ``config``: the resolved configs, the env and the
-  backend; not how they were asked for, nor the ``program`` line (which names the tag)."""
+  """What a run computed, from its recorded ``config``: the resolved configs (fields added
+  since at their defaults, ``_with_defaults``), the env and the backend; not how they were
+  asked for, nor the ``program`` line (which names the tag)."""
   if config is None:
     return None
+  from infomax.config import LoopConfig, QueryConfig, RewardConfig, RLConfig
+  from infomax.labelers import TeacherConfig
   out = {k: v for k, v in config.items() if k not in ("spec", "program")}
+  for name, cls in (("query", QueryConfig), ("reward", RewardConfig), ("loop", LoopConfig),
+                    ("rl", RLConfig), ("teacher", TeacherConfig)):
+    if isinstance(out.get(name), dict):
+      out[name] = _with_defaults(out[name], cls)
   out["spec"] = {k: v for k, v in config.get("spec", {}).items() if k not in _RESOLVED_SPEC}
   return out
 

@@ -189,6 +189,14 @@ def test_merge_seeds_compares_what_ran_not_how_it_was_asked():
                                         "spec": {**theirs["config"]["spec"], "backend": "x"}}}
   with pytest.raises(SystemExit, match="settings differ"):
     fig2.append_seeds(mine, other_backend, "hopper infogain")
+  # A run recorded before a config field existed ran with its default: the same settings as a
+  # later run that records the default, not as one that records another value.
+  def recorded(**query):
+    return {**theirs, "config": {**theirs["config"], "query": {
+        "scheme": "infogain", "power_beta": 1.0, **query}}}
+  assert len(fig2.append_seeds(mine, recorded(random_share=0.0), "hopper")["returns"]) == 3
+  with pytest.raises(SystemExit, match="settings differ"):
+    fig2.append_seeds(mine, recorded(random_share=0.5), "hopper infogain")
 
 
 def test_merge_seeds_joins_a_per_seed_field_both_runs_have_and_drops_one_only_one_has():
