@@ -415,6 +415,12 @@ def test_config_override_reads_the_field_type_and_validates():
     override(RewardConfig(), "kl_weight", "abc")
   with pytest.raises(ValueError, match="not a bool"):
     override(RewardConfig(), "use_action", "maybe")
+  q = override(QueryConfig(scheme="bald", random_rounds=4, random_share=0.5),
+               "random_share_rounds", "2")
+  assert q.random_share_rounds == 2
+  from infomax import run as cli
+  assert cli._batch_rule(q) == ("random pairs in the first 4 round(s), then bald, the top t by "
+                                "score, a share 0.5 of each batch random in its first 2 round(s)")
 
 
 def test_cli_set_overrides_reach_the_configs_and_bad_ones_exit_2(capsys):
