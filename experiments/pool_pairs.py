@@ -36,7 +36,8 @@ p of the two groups' per-pair differences.
 rule's mean return reaches the baseline's final mean, and a paired bootstrap of it (pairs drawn
 with replacement, both arms together, ``--boot`` draws, seed 0): its 2.5-97.5 percentiles (a
 draw that never reaches it counts as past the last budget), the share of draws at or under half
-the baseline's labels, and the share that never reach it.
+the baseline's labels, the share that never reach it, and the share whose mean difference is
+at or above 0 at every budget.
 """
 
 from __future__ import annotations
@@ -154,7 +155,10 @@ class Reach(NamedTuple):
   last budget); at_half: share of draws reaching it at or under half the baseline's labels;
   never: share of draws that never reach it; draws: the number of draws; base_labels: the first
   budget where the baseline's own mean curve is at or above its final mean (on a flat or
-  falling curve it is early, and so is the rule's: the half-labels mark then says little).
+  falling curve it is early, and so is the rule's: the half-labels mark then says little);
+  every_budget: share of the same draws whose mean difference is >= 0 at every budget (how
+  firmly "at or above at every budget" holds: a pool that holds it by small margins at a few
+  budgets keeps it in few draws).
   """
   target: float
   labels: int | None
@@ -164,6 +168,7 @@ class Reach(NamedTuple):
   never: float
   draws: int
   base_labels: int
+  every_budget: float
 
 
 def reach(labels: list, rule: np.ndarray, base: np.ndarray, draws: int = 10_000,
@@ -181,11 +186,12 @@ def reach(labels: list, rule: np.ndarray, base: np.ndarray, draws: int = 10_000,
   target = float(base_curve[-1])
   idx = np.random.default_rng(seed).integers(0, rule.shape[0], (draws, rule.shape[0]))
   got = first(rule[idx].mean(1), base[idx, -1].mean(1))
+  every = np.mean(((rule - base)[idx].mean(1) >= 0).all(1))
   lo, hi = np.percentile(got, [2.5, 97.5], method="inverted_cdf")
   as_int = lambda x: None if x >= never else int(x)  # noqa: E731
   return Reach(target, common.labels_to_reach(lab, rule.mean(0), target), as_int(lo),
                as_int(hi), float(np.mean(got <= lab[-1] / 2)), float(np.mean(got == never)),
-               draws, common.labels_to_reach(lab, base_curve, target))
+               draws, common.labels_to_reach(lab, base_curve, target), float(every))
 
 
 def budget_text(x: int | None, last: int) -> str:
@@ -199,7 +205,8 @@ def reach_markdown(rule: str, base: str, last: int, r: Reach) -> str:
   return (f"{rule} reaches {base}'s final mean ({r.target:.1f}) at {show(r.labels)} of {last} "
           f"labels; paired bootstrap ({r.draws} draws) 95%: {show(r.lo)}..{show(r.hi)}; "
           f"at or under half ({last / 2:g}): {r.at_half:.3f} of draws; never: {r.never:.3f}; "
-          f"{base} itself first reaches it at {r.base_labels}\n")
+          f"{base} itself first reaches it at {r.base_labels}; at or above {base} at every "
+          f"budget: {r.every_budget:.3f} of draws\n")
 
 
 def modes(rule_final: np.ndarray, base_final: np.ndarray, threshold: float) -> Modes:

@@ -8,7 +8,9 @@ baseline's final mean. This reads several of them and gives, per pool:
 - the budgets where the rule's mean is at or above the baseline's (the goal's first half asks
   for every budget), with those where every pair ties (the difference is 0 for every seed: the
   rule asked random pairs up to there, as under ``QueryConfig.random_rounds``, so it is level
-  by construction), and of those where the difference is significant at 5%: by the paired t
+  by construction), and with ``--reach`` in the pool the share of its bootstrap draws whose
+  mean is at or above at every budget; of the budgets, those where the difference is
+  significant at 5%: by the paired t
   interval (clear of 0, above or below) and by Wilcoxon's signed-rank test (p < 0.05, with the
   sign of the mean);
 - the difference at the last budget with its paired 95% t interval;
@@ -111,6 +113,15 @@ def _tied(s: Standing) -> str:
   return f" ({s.tied} tied in every pair)" if s.tied else ""
 
 
+def _every(s: Standing) -> str:
+  """The bootstrap share of draws at or above at every budget (pools written since
+  2026-12-25 with ``--reach``)."""
+  r = s.reach
+  if r is None or r.get("every_budget") is None:
+    return ""
+  return f"; every budget in {r['every_budget']:.2f} of draws"
+
+
 def table_markdown(rows: list[tuple[str, Standing]]) -> str:
   """The table: one line per (name, standing)."""
   head = ("| pool | env | rule : baseline | pairs | at or above | t ahead / behind | Wilcoxon "
@@ -118,7 +129,7 @@ def table_markdown(rows: list[tuple[str, Standing]]) -> str:
           "(bootstrap 95%); share of draws at or under half |\n"
           "|---|---|---|---|---|---|---|---|---|\n")
   lines = [f"| {name} | {s.env} | {s.rule} : {s.baseline} | {s.pairs} | "
-           f"{s.at_or_above} of {len(s.budgets)}{_tied(s)} | {s.t_ahead} / {s.t_behind} | "
+           f"{s.at_or_above} of {len(s.budgets)}{_tied(s)}{_every(s)} | {s.t_ahead} / {s.t_behind} | "
            f"{s.w_ahead} / {s.w_behind} | {s.final:+.1f} ({s.final_lo:+.0f}..{s.final_hi:+.0f}) "
            f"at {s.budgets[-1]} | {_half(s)} |\n" for name, s in rows]
   return head + "".join(lines)

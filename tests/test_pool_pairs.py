@@ -106,9 +106,14 @@ def test_reach_point_and_bootstrap_shares_match_the_resamples_by_hand(tmp_path, 
   assert r.at_half == pytest.approx(0.25, abs=0.02)
   assert r.never == pytest.approx(0.25, abs=0.02)
   assert (r.lo, r.hi) == (50, None)
+  # The differences are +5 at 50 labels in both pairs, +10 and -10 at 100: a draw is at or
+  # above at every budget unless it takes the second pair twice (1/4; each pair once is a tie
+  # at 100 labels, 0 >= 0).
+  assert r.every_budget == pytest.approx(0.75, abs=0.02)
   # Identical pairs: every draw is the point.
   same = pool_pairs.reach(labels, rule, np.array([[0.0, 5.0, 10.0]] * 2), draws=100)
   assert (same.labels, same.lo, same.hi, same.at_half, same.never) == (50, 50, 50, 1.0, 0.0)
+  assert same.every_budget == 1.0
   # A falling baseline (final mean 5 after 8 at 50 labels) first reaches its own final at 50.
   fall = pool_pairs.reach(labels, rule, np.array([[0.0, 8.0, 5.0]] * 2), draws=10)
   assert (fall.labels, fall.base_labels) == (50, 50)

@@ -58,7 +58,10 @@ def test_the_table_reads_a_real_pool_pairs_output(tmp_path, capsys):
   target = tmp_path / "standing.md"
   assert standing.main([str(out), "--out", str(target)]) == 0
   line = capsys.readouterr().out.splitlines()[-1]
-  assert line.startswith("| pool | hopper | bald@ens : random@ens | 5 | 1 of 1 | 1 / 0 |")
+  # Every difference is positive: every bootstrap draw is at or above at the one budget.
+  assert s.reach["every_budget"] == 1.0
+  assert line.startswith("| pool | hopper | bald@ens : random@ens | 5 | 1 of 1; every budget in "
+                         "1.00 of draws | 1 / 0 |")
   assert "50 of 50 (50..50); 0.000 at or under 25" in line
   assert target.read_text().startswith("    python experiments/standing.py ")
 
