@@ -129,7 +129,8 @@ def table_markdown(rows: list[tuple[str, Standing]]) -> str:
           "(bootstrap 95%); share of draws at or under half |\n"
           "|---|---|---|---|---|---|---|---|---|\n")
   lines = [f"| {name} | {s.env} | {s.rule} : {s.baseline} | {s.pairs} | "
-           f"{s.at_or_above} of {len(s.budgets)}{_tied(s)}{_every(s)} | {s.t_ahead} / {s.t_behind} | "
+           f"{s.at_or_above} of {len(s.budgets)}{_tied(s)}{_every(s)} | "
+           f"{s.t_ahead} / {s.t_behind} | "
            f"{s.w_ahead} / {s.w_behind} | {s.final:+.1f} ({s.final_lo:+.0f}..{s.final_hi:+.0f}) "
            f"at {s.budgets[-1]} | {_half(s)} |\n" for name, s in rows]
   return head + "".join(lines)

@@ -371,9 +371,10 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
     # Under run_seeds' vmap a per-seed random_rounds makes this a select: both rules are
     # scored every round (random's scores are one uniform draw).
     rnd = cycle // loop.label_every
-    # QueryConfig.random_share_rounds: the share only in the first k scheme rounds.
+    # QueryConfig.random_share_rounds: the share only in the first k scheme rounds (written as
+    # a difference: as_random_scheme's random_rounds is int32's max, and a sum would wrap).
     mix = (True if query_cfg.random_share_rounds is None
-           else rnd < state.random_rounds + query_cfg.random_share_rounds)
+           else rnd - state.random_rounds < query_cfg.random_share_rounds)
     query = jax.lax.cond(rnd < state.random_rounds, warmup.select, selector.select,
                          state.reward.params, state.label_model, candidates, keys.select, mix)
     asked = query.valid & (jnp.arange(top_t) < n)
