@@ -14,6 +14,10 @@ baseline's final mean. This reads several of them and gives, per pool:
   interval (clear of 0, above or below) and by Wilcoxon's signed-rank test (p < 0.05, with the
   sign of the mean);
 - the difference at the last budget with its paired 95% t interval;
+- the weakest budget: of the budgets not tied in every pair, the one with the lowest mean
+  difference, with its paired 95% t interval (its lower end bounds how far behind the rule
+  can be there; where a goal reads "at or above at every budget", this is the budget that
+  decides it);
 - with ``--reach`` in the pool, the labels the rule needs for the baseline's final mean, its
   bootstrap interval and the share of draws at or under half the last budget (the goal's
   second half), and the budget where the baseline's own curve first reaches it (where that is
@@ -50,8 +54,10 @@ class Standing(NamedTuple):
   (no seed ahead or behind; 0 where the pool does not record them); t_ahead, t_behind: budgets
   whose paired 95% t interval is
   above / below 0; w_ahead, w_behind: budgets with Wilcoxon p < ALPHA and mean > 0 / < 0;
-  final, final_lo, final_hi: the last budget's mean difference and t interval; reach: the
-  pool's ``reach`` record (None without ``--reach``).
+  final, final_lo, final_hi: the last budget's mean difference and t interval; weakest: the
+  budget (labels) with the lowest mean difference of those not tied in every pair (None if
+  every budget is), weakest_mean, weakest_lo, weakest_hi: its mean difference and t interval;
+  reach: the pool's ``reach`` record (None without ``--reach``).
   """
   env: str
   rule: str
@@ -67,6 +73,10 @@ class Standing(NamedTuple):
   final: float
   final_lo: float
   final_hi: float
+  weakest: int | None
+  weakest_mean: float
+  weakest_lo: float
+  weakest_hi: float
   reach: dict | None
 
 
@@ -77,13 +87,21 @@ def standing(pool: dict) -> Standing:
   w = np.asarray(p["wilcoxon_p"], float)
   sig = w < ALPHA
   ahead, behind = p.get("ahead"), p.get("behind")
-  tied = (0 if ahead is None or behind is None else
-          int(((np.asarray(ahead) == 0) & (np.asarray(behind) == 0)).sum()))
+  every_tied = (np.zeros(len(mean), bool) if ahead is None or behind is None else
+                (np.asarray(ahead) == 0) & (np.asarray(behind) == 0))
+  tied = int(every_tied.sum())
+  open_ = np.flatnonzero(~every_tied)
+  nan = float("nan")
+  if open_.size:
+    w_i = int(open_[np.argmin(mean[open_])])
+    weakest = (int(p["labels"][w_i]), float(mean[w_i]), float(lo[w_i]), float(hi[w_i]))
+  else:
+    weakest = (None, nan, nan, nan)
   return Standing(pool["env"], pool["rule"], pool["baseline"], list(p["labels"]), int(p["n"]),
                   int((mean >= 0).sum()), tied, int((lo > 0).sum()),
                   int((hi < 0).sum()), int((sig & (mean > 0)).sum()),
                   int((sig & (mean < 0)).sum()), float(mean[-1]), float(lo[-1]),
-                  float(hi[-1]), pool.get("reach"))
+                  float(hi[-1]), *weakest, pool.get("reach"))
 
 
 def load(path: str) -> dict:
@@ -122,17 +140,25 @@ def _every(s: Standing) -> str:
   return f"; every budget in {r['every_budget']:.2f} of draws"
 
 
+def _weakest(s: Standing) -> str:
+  if s.weakest is None:
+    return "(every budget tied)"
+  return (f"{s.weakest_mean:+.1f} ({s.weakest_lo:+.1f}..{s.weakest_hi:+.1f}) "
+          f"at {s.weakest}")
+
+
 def table_markdown(rows: list[tuple[str, Standing]]) -> str:
   """The table: one line per (name, standing)."""
   head = ("| pool | env | rule : baseline | pairs | at or above | t ahead / behind | Wilcoxon "
-          "ahead / behind | last budget: mean (paired t) | labels to the baseline's final mean "
-          "(bootstrap 95%); share of draws at or under half |\n"
-          "|---|---|---|---|---|---|---|---|---|\n")
+          "ahead / behind | last budget: mean (paired t) | weakest budget: mean (paired t) | "
+          "labels to the baseline's final mean (bootstrap 95%); share of draws at or under "
+          "half |\n"
+          "|---|---|---|---|---|---|---|---|---|---|\n")
   lines = [f"| {name} | {s.env} | {s.rule} : {s.baseline} | {s.pairs} | "
            f"{s.at_or_above} of {len(s.budgets)}{_tied(s)}{_every(s)} | "
            f"{s.t_ahead} / {s.t_behind} | "
            f"{s.w_ahead} / {s.w_behind} | {s.final:+.1f} ({s.final_lo:+.0f}..{s.final_hi:+.0f}) "
-           f"at {s.budgets[-1]} | {_half(s)} |\n" for name, s in rows]
+           f"at {s.budgets[-1]} | {_weakest(s)} | {_half(s)} |\n" for name, s in rows]
   return head + "".join(lines)
 
 

@@ -38,6 +38,25 @@ def test_counts_match_the_budgets_by_hand(tmp_path):
   # Wilcoxon p < 0.05: 10 (behind) and 40 (ahead); 30 is ahead by t only.
   assert (s.w_ahead, s.w_behind) == (1, 1)
   assert (s.final, s.final_lo, s.final_hi) == (5.0, 1.0, 9.0)
+  # Weakest of the untied budgets (20 is tied): 10, mean -3 (-5..-1).
+  assert (s.weakest, s.weakest_mean, s.weakest_lo, s.weakest_hi) == (10, -3.0, -5.0, -1.0)
+  assert "| +5.0 (+1..+9) at 40 | -3.0 (-5.0..-1.0) at 10 |" in standing.table_markdown(
+      [("p", s)])
+
+
+def test_the_weakest_budget_skips_tied_ones_and_says_when_all_are(tmp_path):
+  # A tied budget of mean 0 below the untied ones' means is not the weakest: the lowest
+  # untied mean is (+0.5 at 30, not 0 at 20).
+  path = _pool(tmp_path / "p")
+  with open(os.path.join(path, "pool.json")) as f:
+    pool = json.load(f)
+  pool["pooled"]["mean"] = [1.0, 0.0, 0.5, 2.0]
+  s = standing.standing(pool)
+  assert (s.weakest, s.weakest_mean) == (30, 0.5)
+  pool["pooled"]["ahead"] = pool["pooled"]["behind"] = [0, 0, 0, 0]
+  s = standing.standing(pool)
+  assert s.weakest is None
+  assert "| (every budget tied) |" in standing.table_markdown([("p", s)])
 
 
 def test_the_table_reads_a_real_pool_pairs_output(tmp_path, capsys):
@@ -62,6 +81,8 @@ def test_the_table_reads_a_real_pool_pairs_output(tmp_path, capsys):
   assert s.reach["every_budget"] == 1.0
   assert line.startswith("| pool | hopper | bald@ens : random@ens | 5 | 1 of 1; every budget in "
                          "1.00 of draws | 1 / 0 |")
+  # One budget, untied: it is both the last and the weakest.
+  assert f"at 50 | {s.final:+.1f} ({s.weakest_lo:+.1f}..{s.weakest_hi:+.1f}) at 50 |" in line
   assert "50 of 50 (50..50); 0.000 at or under 25" in line
   assert target.read_text().startswith("    python experiments/standing.py ")
 
