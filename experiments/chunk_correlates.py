@@ -10,6 +10,8 @@ labels), ``return_correlation`` (r_hat against the true return over the round's 
 of ``labels`` (column 0 of ``returns`` is before any label). For the chunk that ends at
 ``--budget L`` this gives, per diagnostic, pooled over the folders' rule-and-twin pairs:
 
+- the arms' mean true return at L and at 0 labels (how much the baseline gained by L, to set
+  a shortfall against);
 - the rule's and the baseline's means, and the mean per-seed difference (rule - baseline) with
   its paired 95% t interval;
 - Spearman's rank correlation over the pairs between that difference and the difference of the
@@ -108,11 +110,14 @@ def _g(x: float) -> str:
   return f"{x:+.4g}" if np.isfinite(x) else "-"
 
 
-def table_markdown(env: str, rule: str, base: str, budget: int, ret: tuple, rows) -> str:
-  """The table: the return's difference at the budget, then one line per diagnostic."""
+def table_markdown(env: str, rule: str, base: str, budget: int, ret: tuple, arms: tuple,
+                   rows) -> str:
+  """The table: the return's difference at the budget, the arms' mean returns there and at 0
+  labels (``arms``: rule, baseline, start), then one line per diagnostic."""
   n, mean, lo, hi = ret
   head = (f"{env}, the chunk ending at {budget} labels: {rule} - {base}, true return at {budget}:"
-          f" {mean:+.3f} ({lo:+.3f}..{hi:+.3f}, {n} pairs)\n\n"
+          f" {mean:+.3f} ({lo:+.3f}..{hi:+.3f}, {n} pairs); mean true return there {rule} "
+          f"{arms[0]:.3f}, {base} {arms[1]:.3f}, both at 0 labels {arms[2]:.3f}\n\n"
           f"| diagnostic | pairs | {rule} | {base} | difference (paired t) | Spearman rho with "
           f"the return's difference | p |\n|---|---|---|---|---|---|---|\n")
   return head + "".join(
@@ -133,7 +138,7 @@ def main(argv=None) -> int:
   rule, sep, base = args.pair.partition(":")
   if not sep or not rule or not base:
     parser.error(f"--pair {args.pair!r}: want RULE:BASELINE, e.g. bald@ens:random@ens")
-  parts, diffs = [], []
+  parts, diffs, at = [], [], []
   for f in args.folders:
     try:
       labels, ra, rb = pool_pairs.folder_runs(f, args.env, rule, base)
@@ -150,12 +155,15 @@ def main(argv=None) -> int:
     sa, sb = (chunk_series(schemes[x], n_chunks) for x in (rule, base))
     parts.append(({k: v[j - 1] for k, v in sa.items()}, {k: v[j - 1] for k, v in sb.items()}))
     diffs.append(ra[:, j] - rb[:, j])
+    at.append(np.stack([ra[:, j], rb[:, j], rb[:, 0]], 1))
   ret_diff = np.concatenate(diffs)
   mean, lo, hi = (float(v[0]) for v in common.t_interval(ret_diff[:, None]))
   rows = correlates(parts, ret_diff)
   if not rows:
     parser.error(f"{args.folders}: no per-chunk diagnostic recorded in both arms of every folder")
-  table = table_markdown(args.env, rule, base, args.budget, (ret_diff.size, mean, lo, hi), rows)
+  arms = tuple(float(x) for x in np.concatenate(at).mean(0))
+  table = table_markdown(args.env, rule, base, args.budget, (ret_diff.size, mean, lo, hi), arms,
+                         rows)
   print(table, end="")
   if args.out:
     os.makedirs(args.out, exist_ok=True)
@@ -165,7 +173,8 @@ def main(argv=None) -> int:
     with open(os.path.join(args.out, "correlates.json"), "w") as f:
       json.dump({"env": args.env, "rule": rule, "baseline": base, "budget": args.budget,
                  "folders": args.folders, "pairs": int(ret_diff.size),
-                 "return": {"mean": mean, "lo": lo, "hi": hi},
+                 "return": {"mean": mean, "lo": lo, "hi": hi, "rule": arms[0],
+                            "baseline": arms[1], "start": arms[2]},
                  "diagnostics": [c._asdict() for c in rows]}, f, indent=1)
   return 0
 

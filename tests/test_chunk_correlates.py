@@ -37,6 +37,9 @@ def test_one_diagnostic_by_hand_over_two_folders(tmp_path, capsys):
   text = capsys.readouterr().out
   rec = json.loads((out / "correlates.json").read_text())
   assert rec["pairs"] == 4 and rec["return"]["mean"] == pytest.approx(2.5)
+  # Rule 11..14 (mean 12.5), baseline 10; both start at 0.
+  assert (rec["return"]["rule"], rec["return"]["baseline"], rec["return"]["start"]) == (
+      pytest.approx(12.5), 10.0, 0.0)
   (c,) = rec["diagnostics"]        # wall_s is not per chunk, so not a diagnostic
   assert c["name"] == "value_loss" and c["n"] == 4
   assert (c["rule"], c["base"], c["diff"]) == (pytest.approx(3.5), 1.0, pytest.approx(2.5))
