@@ -135,9 +135,10 @@ def main(argv=None) -> int:
                       help="a budget (labels) of the runs' checkpoints, after the first label")
   parser.add_argument("--out", help="write correlates.md and correlates.json here")
   args = parser.parse_args(argv)
-  rule, sep, base = args.pair.partition(":")
-  if not sep or not rule or not base:
-    parser.error(f"--pair {args.pair!r}: want RULE:BASELINE, e.g. bald@ens:random@ens")
+  try:
+    rule, base = pool_pairs.parse_pair(args.pair)
+  except ValueError as e:
+    parser.error(str(e))
   parts, diffs, at = [], [], []
   for f in args.folders:
     try:

@@ -142,10 +142,10 @@ def main(argv=None) -> int:
   args = parser.parse_args(argv)
   names, runs = {}, {}
   for key, pair, folders in (("A", args.pair_a, args.a), ("B", args.pair_b, args.b)):
-    rule, sep, base = pair.partition(":")
-    if not sep or not rule or not base:
-      parser.error(f"--pair-{key.lower()} {pair!r}: want RULE:BASELINE, e.g. "
-                   "bald@ens:random@ens")
+    try:
+      rule, base = pool_pairs.parse_pair(pair, f"--pair-{key.lower()}")
+    except ValueError as e:
+      parser.error(str(e))
     names[key] = (rule, base)
     try:
       runs[key] = load(folders, args.env, rule, base)

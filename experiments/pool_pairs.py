@@ -243,6 +243,15 @@ def modes_markdown(rule: str, base: str, label: int, rows: list[Modes]) -> str:
   return "\n".join(lines) + "\n"
 
 
+def parse_pair(text: str, flag: str = "--pair") -> tuple[str, str]:
+  """``RULE:BASELINE`` as (rule, baseline); ValueError naming ``flag`` and the value where
+  either side is empty or the colon is missing."""
+  rule, sep, base = text.partition(":")
+  if not sep or not rule or not base:
+    raise ValueError(f"{flag} {text!r}: want RULE:BASELINE, e.g. bald@ens:random@ens")
+  return rule, base
+
+
 def folder_runs(folder: str, env: str, rule: str,
                 base: str) -> tuple[list, np.ndarray, np.ndarray]:
   """The labels [B + 1] and the per-seed returns [S, B + 1] of the rule and of the baseline of
@@ -352,9 +361,10 @@ def main(argv=None) -> int:
   parser.add_argument("--boot", type=int, default=10_000, metavar="N",
                       help="bootstrap draws of --reach (default 10000)")
   args = parser.parse_args(argv)
-  rule, sep, base = args.pair.partition(":")
-  if not sep or not rule or not base:
-    parser.error(f"--pair {args.pair!r}: want RULE:BASELINE, e.g. bald@ens:random@ens")
+  try:
+    rule, base = parse_pair(args.pair)
+  except ValueError as e:
+    parser.error(str(e))
   if args.boot < 1:
     parser.error(f"--boot {args.boot}: want at least 1 draw")
   if args.split_after is not None and not 1 <= args.split_after < len(args.folders):
