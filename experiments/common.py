@@ -310,7 +310,8 @@ def run_curve(built: Built, seed: int, seeds: int, eval_envs: int, label: str = 
 SEED_AXIS0 = ("returns",)
 # Each [C][S] field -> the compiled cycle's metric it averages over a chunk's cycles, per seed.
 # policy_reward_std: the std of the normalised reward PPO got; near 1 while the running moments
-# keep up with r_hat, off 1 after a refit moved r_hat. A metric the program does not report
+# keep up with r_hat, off 1 after a refit moved r_hat. refit_value_loss: the value loss at the
+# first step of LoopConfig.critic_refit_epochs' refit, where it is on. A metric the program does not report
 # (the loop's own ones under true-reward PPO) leaves its field out.
 CHUNK_METRICS = {"train_episode_return": "episode_return",
                  "heldout_accuracy": "heldout_accuracy",
@@ -318,6 +319,7 @@ CHUNK_METRICS = {"train_episode_return": "episode_return",
                  "policy_reward_std": "policy_reward_std",
                  "reward_scale": "reward_scale",
                  "value_loss": "value_loss",
+                 "refit_value_loss": "refit_value_loss",
                  "tie_share": "tie_share",
                  "asked_return_gap": "asked_return_gap"}
 SEED_AXIS1 = tuple(CHUNK_METRICS)

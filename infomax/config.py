@@ -209,6 +209,13 @@ class LoopConfig:
   """c / rounds of the anneal schedule; larger is flatter."""
   reward_fit_steps: int = 100
   """Reward-model Adam steps after each labelling round."""
+  critic_refit_epochs: int = 0
+  """Epochs of value-function-only steps on the first rollout after each labelling round,
+  before that cycle's policy update: the refit moves r_hat, so the critic's targets move with
+  it, and PPO's advantages are then taken from a critic fitted to the old reward. With E > 0
+  that cycle first runs E epochs (of the optimiser's value minibatches) regressing the value
+  network alone on the new reward's targets (``PolicyOptimizer.fit_value``); the policy's
+  parameters are left as they are. 0 (default): no refit, the seed's loop."""
   explore_fraction: float = 0.0
   """Exploration candidates: on a labelling round, the batch's first
   ``explore_envs(num_envs)`` = round(explore_fraction x num_envs) environments (at least one
@@ -234,6 +241,8 @@ class LoopConfig:
   def __post_init__(self):
     _positive(self, "num_cycles", "label_budget", "label_every", "anneal_scale",
               "reward_fit_steps")
+    _check(self.critic_refit_epochs >= 0, "critic_refit_epochs", self.critic_refit_epochs,
+           "an integer >= 0")
     _check(0 <= self.explore_fraction <= 1, "explore_fraction", self.explore_fraction,
            "0 <= value <= 1")
     _check(0 < self.explore_scale <= 1, "explore_scale", self.explore_scale, "0 < value <= 1")

@@ -337,6 +337,9 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
   reward_model = make_reward_model(reward_cfg, feature_size)
   policy_reward: PolicyReward = make_policy_reward(reward_model, reward_cfg)
 
+  if loop.critic_refit_epochs and optimizer.fit_value is None:
+    raise ValueError(f"critic_refit_epochs={loop.critic_refit_epochs} needs an optimiser with "
+                     "fit_value (PPO or TRPO); allowed with this one: 0")
   selector = make_query_selector(query_cfg, reward_cfg)
   # The first ``state.random_rounds`` rounds ask uniformly random pairs
   # (QueryConfig.random_rounds; per seed, ``as_random_scheme``).
@@ -441,7 +444,17 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
                    "explore_share": nan, "explore_candidates": nan, "tie_share": nan,
                    "asked_return_gap": nan}
 
-  def act(state: CycleState, keys: _CycleKeys, record_qpos: bool = False):
+  def refit_critic(policy, data: Transition, reward: jax.Array, key: PRNGKey, cycle: jax.Array):
+    """LoopConfig.critic_refit_epochs: on the first cycle after a labelling round (the reward
+    model was refitted at the end of the previous cycle), value-only epochs on this batch."""
+    if not loop.critic_refit_epochs:
+      return policy, {}
+    after_round = (cycle > 0) & ((cycle - 1) % loop.label_every == 0)
+    fit = lambda p: optimizer.fit_value(p, data, reward, key, loop.critic_refit_epochs)
+    skip = lambda p: (p, {"refit_value_loss": jnp.asarray(NAN, jnp.float32)})
+    return jax.lax.cond(after_round, fit, skip, policy)
+
+  def act(state: CycleState, keys: _CycleKeys, cycle: jax.Array, record_qpos: bool = False):
     env_state, data = collect(env, lambda o, k: optimizer.act(state.policy, o, k), state.env,
                               keys.roll, rl.unroll_length, record_qpos=record_qpos)
     feature_norm = (take_feature_norm(state.feature_norm, data.obs)
@@ -449,8 +462,12 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
     seen = reward_view(data, feature_norm, reward_cfg)
     reward, reward_norm = policy_reward.reward(state.reward.params, state.reward_norm, seen.obs,
                                                seen.action, keys.reward)
-    policy, policy_metrics = optimizer.update(state.policy, data._replace(qpos=None), reward,
-                                              keys.update)
+    batch = data._replace(qpos=None)
+    # A key folded from the update's, so that runs without the refit keep their streams.
+    policy, refit_metrics = refit_critic(state.policy, batch, reward,
+                                         jax.random.fold_in(keys.update, 1), cycle)
+    policy, policy_metrics = optimizer.update(policy, batch, reward, keys.update)
+    policy_metrics = {**policy_metrics, **refit_metrics}
     state = state._replace(policy=policy, reward_norm=reward_norm, feature_norm=feature_norm,
                            env=env_state)
     # The normalised policy reward of this batch: its std is near 1 while the running moments
@@ -474,7 +491,7 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
 
   def step_at(state: CycleState, key: PRNGKey, cycle: jax.Array):
     keys = _CycleKeys(*jax.random.split(key, 4))
-    state, data, cycle_metrics = act(state, keys)
+    state, data, cycle_metrics = act(state, keys, cycle)
     is_round = cycle % loop.label_every == 0
     state, label_metrics = jax.lax.cond(is_round, label_round, no_round, state, data, keys.label,
                                          cycle)
@@ -483,7 +500,7 @@ def make_cycle(env: Env, rl: RLConfig, optimizer: PolicyOptimizer, loop: LoopCon
   def ask(state: CycleState, key: PRNGKey):
     keys = _CycleKeys(*jax.random.split(key, 4))
     cycle = state.cycle
-    state, data, cycle_metrics = act(state, keys, record_qpos=True)
+    state, data, cycle_metrics = act(state, keys, cycle, record_qpos=True)
     return state, pose(state, data, _RoundKeys(*jax.random.split(keys.label, 6)), cycle,
                        cycle_metrics)
 

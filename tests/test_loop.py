@@ -35,14 +35,16 @@ def test_labels_per_round_known_answers():
 
 
 def _small_cycle(num_cycles=6, budget=12, scheme="random", top_t=None, normalize_inputs=False,
-                 hidden_obs=(), explore_fraction=0.0, model="bnn", **query_overrides):
+                 hidden_obs=(), explore_fraction=0.0, model="bnn", critic_refit_epochs=0,
+                 **query_overrides):
   pre = preset("point_nav")
   env = make_env("point_nav", **pre.env_overrides)
   rl = dataclasses.replace(pre.rl, num_envs=8, unroll_length=20)
   opt = make_optimizer(env, rl, dataclasses.replace(pre.ppo, num_minibatches=2))
   loop = LoopConfig(num_cycles=num_cycles, label_budget=budget, label_every=2,
                     schedule="constant", reward_fit_steps=5,
-                    explore_fraction=explore_fraction)
+                    explore_fraction=explore_fraction,
+                    critic_refit_epochs=critic_refit_epochs)
   top_t = top_t or int(labels_per_round(loop).max())
   query = QueryConfig(scheme=scheme, segment_length=10, num_candidates=16, top_t=top_t,
                       num_samples=2, **query_overrides)
@@ -293,6 +295,34 @@ def test_as_random_scheme_runs_random_querying_inside_the_schemes_program():
   for a, b in zip(mixed, alone):
     np.testing.assert_allclose(a[1], b[0], rtol=1e-5, atol=1e-6)
   assert not np.allclose(mixed[0][0, :4], mixed[0][1, :4])   # round 0: same candidates
+
+
+def test_critic_refit_runs_on_the_cycle_after_each_round():
+  # Rounds at cycles 0, 2, 4 (label_every 2): the refit runs at 1, 3 and 5, before each
+  # cycle's PPO update, and nowhere else.
+  plain, refit = _small_cycle(), _small_cycle(critic_refit_epochs=3)
+  key, keys = jax.random.PRNGKey(0), jax.random.split(jax.random.PRNGKey(1), 6)
+  s_plain, m_plain = jax.jit(plain.run)(plain.init(key), keys)
+  s_refit, m_refit = jax.jit(refit.run)(refit.init(key), keys)
+  loss = np.asarray(m_refit["refit_value_loss"])
+  assert np.isfinite(loss[1::2]).all() and (loss[1::2] > 0).all() and np.isnan(loss[::2]).all()
+  assert "refit_value_loss" not in m_plain
+  # Cycle 0 has no refit, and the refit's key is folded from the update's: the first cycle is
+  # the same step in both programs; the refit at cycle 1 changes the value network.
+  one_plain, _ = jax.jit(plain.step)(plain.init(key), keys[0])
+  one_refit, _ = jax.jit(refit.step)(refit.init(key), keys[0])
+  for a, b in zip(jax.tree.leaves(one_plain.policy.params), jax.tree.leaves(one_refit.policy.params)):
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+  np.testing.assert_array_equal(m_plain["queries"], m_refit["queries"])
+  np.testing.assert_allclose(m_plain["value_loss"][0], m_refit["value_loss"][0], rtol=1e-4)
+  assert not np.allclose(np.asarray(m_plain["value_loss"][1]), np.asarray(m_refit["value_loss"][1]))
+  with pytest.raises(ValueError, match="critic_refit_epochs=-1 is invalid"):
+    LoopConfig(critic_refit_epochs=-1)
+  with pytest.raises(ValueError, match="critic_refit_epochs=3 needs an optimiser with fit_value"):
+    pre = preset("point_nav")
+    make_cycle(make_env("point_nav"), pre.rl, refit.optimizer._replace(fit_value=None),
+               LoopConfig(num_cycles=4, label_budget=4, label_every=2, critic_refit_epochs=3),
+               RewardConfig(), dataclasses.replace(pre.query, top_t=4))
 
 
 def test_inconsistent_config_names_the_value():

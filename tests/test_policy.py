@@ -11,7 +11,7 @@ from brax.training.agents.ppo import losses as brax_losses
 
 from infomax.config import NetworkConfig, PPOConfig, RLConfig, TRPOConfig
 from infomax.envs import make_env
-from infomax.policy.ppo import clipped_surrogate, gae, make_ppo, ppo_loss
+from infomax.policy.ppo import clipped_surrogate, gae, make_ppo, ppo_loss, value_loss
 from infomax.policy.trpo import conjugate_gradient, gaussian_kl, make_trpo
 from infomax.rl import evaluate, make_trainer
 from infomax.rollout import collect
@@ -182,6 +182,49 @@ def test_target_kl_stops_only_the_policy():
   close(tight.params.value, free.params.value)
   with pytest.raises(ValueError, match="target_kl"):
     PPOConfig(target_kl=0.0)
+
+
+@pytest.mark.parametrize("algo", ["ppo", "trpo"])
+def test_fit_value_moves_only_the_value_network(algo):
+  # One minibatch, so the first step's loss is the loss on the whole batch (the shuffle of
+  # the environments does not change a mean): a known answer for refit_value_loss.
+  if algo == "ppo":
+    opt = make_ppo(2, 2, 16, PPOConfig(network=SMALL_NET, num_minibatches=1))
+  else:
+    opt = make_trpo(2, 2, 16, TRPOConfig(network=SMALL_NET, value_minibatches=1))
+  state, data = _point_nav_batch(opt)
+  # One full update first, so the optimiser's moments are not a fresh state's zeros.
+  state, _ = jax.jit(opt.update)(state, data, data.true_reward, jax.random.PRNGKey(3))
+  r = data.true_reward
+  reward = (r - r.mean()) / r.std() + 1.0             # new targets, as after a reward refit
+  fit = jax.jit(opt.fit_value, static_argnums=4)
+  new, metrics = fit(state, data, reward, jax.random.PRNGKey(4), 128)
+  equal = lambda a, b: all(bool(jnp.array_equal(x, y))
+                           for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+  assert equal(new.params.policy, state.params.policy)
+  assert not equal(new.params.value, state.params.value)
+  assert equal(new.normalizer, state.normalizer)
+  if algo == "ppo":
+    # The policy's Adam moments too (the value term's gradient on them is zero, but Adam's
+    # momentum alone would move them).
+    mu, mu0 = new.opt_state[0].mu, state.opt_state[0].mu
+    assert equal(mu.policy, mu0.policy) and not equal(mu.value, mu0.value)
+    loss = lambda p: value_loss(p, state.normalizer, data, reward, opt.networks,
+                                PPOConfig(network=SMALL_NET))
+  # The lambda-return targets of the value network before the refit: TRPO regresses on these
+  # (its loss is their mean squared error); PPO's value term recomputes them at every step.
+  apply = lambda p, o: opt.networks.value_network.apply(state.normalizer, p.value, o)
+  vs, _ = gae(data, reward, apply(state.params, data.obs), apply(state.params, data.next_obs[-1]),
+              0.97, 0.95)                              # both configs' discounting and lambda
+  fixed = lambda p: jnp.mean((apply(p, data.obs) - vs) ** 2)
+  if algo == "trpo":
+    loss = fixed
+  np.testing.assert_allclose(metrics["refit_value_loss"], loss(state.params), rtol=1e-5)
+  # Both move V towards the targets (128 steps: 101 to 69 for PPO at its learning rate 3e-4,
+  # 102 to 45 for TRPO at 1e-3, on this batch).
+  assert float(fixed(new.params)) < 0.8 * float(fixed(state.params))
+  fit(state, data, -reward, jax.random.PRNGKey(5), 128)
+  assert fit._cache_size() == 1
 
 
 def _point_nav_trainer(algo, num_iterations):

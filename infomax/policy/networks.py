@@ -66,6 +66,10 @@ class PolicyOptimizer(NamedTuple):
       ``reward`` is the per-step reward to optimise; ``data.true_reward`` is never read, so a
       learned reward is substituted here and nowhere else.
     networks: the Brax ``PPONetworks`` in use.
+    fit_value: ``fit_value(state, data: Transition[T, B], reward[T, B], key, epochs) ->
+      (state, metrics)``: ``epochs`` (a Python int) epochs of steps on the value network
+      alone, the policy's parameters (and their optimiser moments) unchanged; the metric
+      ``refit_value_loss`` is the value loss at the first step. None where not provided.
   """
 
   init: Callable[[PRNGKey], PolicyState]
@@ -73,6 +77,7 @@ class PolicyOptimizer(NamedTuple):
   mode: Callable[[PolicyState, jax.Array], jax.Array]
   update: Callable[[PolicyState, Transition, jax.Array, PRNGKey], tuple[PolicyState, dict]]
   networks: PolicyNetworks
+  fit_value: Callable[..., tuple[PolicyState, dict]] | None = None
 
 
 def make_networks(observation_size: int, action_size: int, cfg: NetworkConfig) -> PolicyNetworks:

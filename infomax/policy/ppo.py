@@ -80,6 +80,17 @@ def ppo_loss(params: nets.PolicyParams, normalizer, data: Transition, reward: ja
   return loss, metrics
 
 
+def value_loss(params: nets.PolicyParams, normalizer, data: Transition, reward: jax.Array,
+               networks: nets.PolicyNetworks, cfg: PPOConfig) -> jax.Array:
+  """PPO's value term alone, vf_coefficient/2 * mean((vs - V)^2), with the lambda-return
+  targets vs taken (without gradient) from the current value network, as in ``ppo_loss``."""
+  values = networks.value_network.apply(normalizer, params.value, data.obs)
+  bootstrap = networks.value_network.apply(normalizer, params.value, data.next_obs[-1])
+  vs, _ = gae(data, reward * cfg.reward_scaling, values, bootstrap, cfg.discounting,
+              cfg.gae_lambda)
+  return 0.5 * cfg.vf_coefficient * jnp.mean((vs - values) ** 2)
+
+
 def shuffled_minibatches(tree, key: PRNGKey, num_minibatches: int):
   """Shuffles the B axis of [T, B, ...] leaves and splits it into [M, T, B/M, ...].
 
@@ -192,4 +203,30 @@ def make_ppo(observation_size: int, action_size: int, num_envs: int,
                                  normalizer=normalizer, num_updates=state.num_updates + 1)
     return new_state, {**jax.tree.map(jnp.mean, metrics), "normalizer_kl": normalizer_kl}
 
-  return nets.PolicyOptimizer(init=init, act=act, mode=mode, update=update, networks=networks)
+  value_grad = jax.value_and_grad(value_loss)
+
+  def fit_value(state: nets.PolicyState, data: Transition, reward: jax.Array, key: PRNGKey,
+                epochs: int):
+    # The value term's gradient is zero on the policy's parameters, but Adam's moments would
+    # still move them; _keep_policy_part leaves them (and their moments) as they were.
+    def minibatch_step(carry: _StepCarry, mb):
+      mb_data, mb_reward = mb
+      loss, grads = value_grad(carry.params, state.normalizer, mb_data, mb_reward, networks, cfg)
+      updates, opt_state = optimizer.update(grads, carry.opt_state, carry.params)
+      new = _StepCarry(params=optax.apply_updates(carry.params, updates), opt_state=opt_state,
+                       stopped=carry.stopped)
+      return _keep_policy_part(new, carry, jnp.ones((), bool)), loss
+
+    def epoch(carry, k):
+      return jax.lax.scan(minibatch_step, carry,
+                          shuffled_minibatches((data, reward), k, cfg.num_minibatches))
+
+    carry, losses = jax.lax.scan(
+        epoch, _StepCarry(params=state.params, opt_state=state.opt_state,
+                          stopped=jnp.zeros((), bool)),
+        jax.random.split(key, epochs))
+    return (state._replace(params=carry.params, opt_state=carry.opt_state),
+            {"refit_value_loss": losses[0, 0]})
+
+  return nets.PolicyOptimizer(init=init, act=act, mode=mode, update=update, networks=networks,
+                              fit_value=fit_value)

@@ -101,18 +101,16 @@ def make_trpo(observation_size: int, action_size: int, num_envs: int,
                "step_fraction": jnp.where(any_ok, fractions[best], 0.0)}
     return unravel(flat), metrics
 
-  def update(state: nets.PolicyState, data: Transition, reward: jax.Array, key: PRNGKey):
-    normalizer = state.normalizer
-    value_apply = lambda p, obs: networks.value_network.apply(normalizer, p, obs)
-    values = value_apply(state.params.value, data.obs)
-    bootstrap = value_apply(state.params.value, data.next_obs[-1])
-    vs, adv = gae(data, reward * cfg.reward_scaling, values, bootstrap, cfg.discounting,
-                  cfg.gae_lambda)
-    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-    policy_params, metrics = policy_step(state.params.policy, normalizer, data, adv)
+  def value_targets(value_params, normalizer, data: Transition, reward: jax.Array):
+    value_apply = lambda obs: networks.value_network.apply(normalizer, value_params, obs)
+    return gae(data, reward * cfg.reward_scaling, value_apply(data.obs),
+               value_apply(data.next_obs[-1]), cfg.discounting, cfg.gae_lambda)
 
+  def regress_value(value_params, opt_state, normalizer, obs: jax.Array, vs: jax.Array,
+                    key: PRNGKey, epochs: int):
+    """``epochs`` epochs of Adam regression of V on the fixed targets vs; losses [E, M]."""
     def value_loss(p, obs, target):
-      return jnp.mean((value_apply(p, obs) - target) ** 2)
+      return jnp.mean((networks.value_network.apply(normalizer, p, obs) - target) ** 2)
 
     def minibatch_step(carry, batch):
       p, opt_state = carry
@@ -123,10 +121,17 @@ def make_trpo(observation_size: int, action_size: int, num_envs: int,
 
     def epoch(carry, k):
       return jax.lax.scan(minibatch_step, carry,
-                          shuffled_minibatches((data.obs, vs), k, cfg.value_minibatches))
+                          shuffled_minibatches((obs, vs), k, cfg.value_minibatches))
 
-    (value_params, opt_state), losses = jax.lax.scan(
-        epoch, (state.params.value, state.opt_state), jax.random.split(key, cfg.value_epochs))
+    return jax.lax.scan(epoch, (value_params, opt_state), jax.random.split(key, epochs))
+
+  def update(state: nets.PolicyState, data: Transition, reward: jax.Array, key: PRNGKey):
+    normalizer = state.normalizer
+    vs, adv = value_targets(state.params.value, normalizer, data, reward)
+    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    policy_params, metrics = policy_step(state.params.policy, normalizer, data, adv)
+    (value_params, opt_state), losses = regress_value(
+        state.params.value, state.opt_state, normalizer, data.obs, vs, key, cfg.value_epochs)
     new_state = nets.PolicyState(
         params=nets.PolicyParams(policy=policy_params, value=value_params),
         opt_state=opt_state,
@@ -134,4 +139,14 @@ def make_trpo(observation_size: int, action_size: int, num_envs: int,
         num_updates=state.num_updates + 1)
     return new_state, {**metrics, "value_loss": losses.mean()}
 
-  return nets.PolicyOptimizer(init=init, act=act, mode=mode, update=update, networks=networks)
+  def fit_value(state: nets.PolicyState, data: Transition, reward: jax.Array, key: PRNGKey,
+                epochs: int):
+    vs, _ = value_targets(state.params.value, state.normalizer, data, reward)
+    (value_params, opt_state), losses = regress_value(
+        state.params.value, state.opt_state, state.normalizer, data.obs, vs, key, epochs)
+    return (state._replace(params=state.params._replace(value=value_params),
+                           opt_state=opt_state),
+            {"refit_value_loss": losses[0, 0]})
+
+  return nets.PolicyOptimizer(init=init, act=act, mode=mode, update=update, networks=networks,
+                              fit_value=fit_value)
