@@ -14,8 +14,10 @@ Rollouts (``infomax.rollout``)
   ``collect(env, act, env_state, key, T) -> (env_state, Transition[T, B])``.
 
 Policy optimisation (``infomax.policy``)
-  ``make_ppo`` / ``make_trpo`` -> ``PolicyOptimizer(init, act, mode, update)`` with
-  ``update(state, data[T, B], reward[T, B], key)``: the reward to optimise is an argument.
+  ``make_ppo`` / ``make_trpo`` -> ``PolicyOptimizer(init, act, mode, update, networks,
+  fit_value)`` with ``update(state, data[T, B], reward[T, B], key)``: the reward to optimise is
+  an argument; ``fit_value(state, data, reward, key, epochs)`` steps the value network alone
+  (the loop's ``LoopConfig.critic_refit_epochs``, after a reward refit).
 
 True-reward RL (``infomax.rl``)
   ``make_trainer(env, RLConfig, PPOConfig | TRPOConfig) -> Trainer(init, step, run, run_seeds)``,
