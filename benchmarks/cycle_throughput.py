@@ -22,7 +22,8 @@ environments on the MJX backend, this measures:
   random queries (no information-gain ranking), the seed's top-t batches instead of the presets'
   power batches (``power_beta=None``, no random rounds), a 1-step reward fit, no labelling rounds
   (``label_every`` huge: rollout + policy reward + PPO), and ``infomax.rl.make_trainer`` (rollout
-  + PPO on the true reward, our plain RL trainer).
+  + PPO on the true reward, our plain RL trainer); and one that adds a stage, the critic refit
+  after the round (``critic_refit``: ``LoopConfig.critic_refit_epochs=8``, once per call).
 
 Env steps count physics steps (an agent step with action repeat r is r env steps), as Brax does.
 They are the policy's steps: where the preset has exploration candidates
@@ -78,7 +79,8 @@ SCALES = {
     "small": dict(brax_steps=100_000, brax_eval_envs=16, repeats=2, seeds=(1, 4),
                   deadline_min=7.0),
 }
-VARIANTS = ("cycle", "random_queries", "top_t_batches", "fit_1_step", "no_labelling", "rl_trainer")
+VARIANTS = ("cycle", "random_queries", "top_t_batches", "fit_1_step", "no_labelling", "rl_trainer",
+            "critic_refit")
 
 
 def _log(msg: str) -> None:
@@ -165,6 +167,8 @@ def _make(pre, env, rl, variant: str):
     query = dataclasses.replace(query, power_beta=None, random_rounds=0)
   elif variant == "fit_1_step":
     loop = dataclasses.replace(loop, reward_fit_steps=1)
+  elif variant == "critic_refit":
+    loop = dataclasses.replace(loop, critic_refit_epochs=8)
   elif variant == "no_labelling":
     # One round, at cycle 0 (in the untimed warm-up call); the timed calls never label.
     loop = dataclasses.replace(loop, label_every=10**6)
