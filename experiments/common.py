@@ -311,8 +311,8 @@ SEED_AXIS0 = ("returns",)
 # Each [C][S] field -> the compiled cycle's metric it averages over a chunk's cycles, per seed.
 # policy_reward_std: the std of the normalised reward PPO got; near 1 while the running moments
 # keep up with r_hat, off 1 after a refit moved r_hat. refit_value_loss: the value loss at the
-# first step of LoopConfig.critic_refit_epochs' refit, where it is on. A metric the program does not report
-# (the loop's own ones under true-reward PPO) leaves its field out.
+# first step of LoopConfig.critic_refit_epochs' refit, where it is on. A metric the program
+# does not report (the loop's own ones under true-reward PPO) leaves its field out.
 CHUNK_METRICS = {"train_episode_return": "episode_return",
                  "heldout_accuracy": "heldout_accuracy",
                  "return_correlation": "return_correlation",

@@ -53,6 +53,17 @@ def k3_kl(log_ratio: jax.Array) -> jax.Array:
   return jnp.mean(jnp.expm1(log_ratio) - log_ratio)
 
 
+def _values_and_targets(params: nets.PolicyParams, normalizer, data: Transition,
+                        reward: jax.Array, networks: nets.PolicyNetworks, cfg: PPOConfig):
+  """``(V, vs, A)``, each [T, B]: the value network on the batch, and the GAE targets and
+  advantages (without gradient) of ``reward`` x ``reward_scaling`` from it."""
+  values = networks.value_network.apply(normalizer, params.value, data.obs)
+  bootstrap = networks.value_network.apply(normalizer, params.value, data.next_obs[-1])
+  vs, adv = gae(data, reward * cfg.reward_scaling, values, bootstrap, cfg.discounting,
+                cfg.gae_lambda)
+  return values, vs, adv
+
+
 def ppo_loss(params: nets.PolicyParams, normalizer, data: Transition, reward: jax.Array,
              key: PRNGKey, networks: nets.PolicyNetworks, cfg: PPOConfig):
   """Total PPO loss on a [T, B] batch: policy + vf_coefficient/2 * value MSE - entropy_cost * H.
@@ -62,10 +73,7 @@ def ppo_loss(params: nets.PolicyParams, normalizer, data: Transition, reward: ja
   """
   dist = networks.parametric_action_distribution
   logits = networks.policy_network.apply(normalizer, params.policy, data.obs)
-  values = networks.value_network.apply(normalizer, params.value, data.obs)
-  bootstrap = networks.value_network.apply(normalizer, params.value, data.next_obs[-1])
-  vs, adv = gae(data, reward * cfg.reward_scaling, values, bootstrap, cfg.discounting,
-                cfg.gae_lambda)
+  values, vs, adv = _values_and_targets(params, normalizer, data, reward, networks, cfg)
   if cfg.normalize_advantage:
     adv = (adv - adv.mean()) / (adv.std() + 1e-8)
   log_ratio = dist.log_prob(logits, data.raw_action) - data.log_prob
@@ -84,10 +92,7 @@ def value_loss(params: nets.PolicyParams, normalizer, data: Transition, reward: 
                networks: nets.PolicyNetworks, cfg: PPOConfig) -> jax.Array:
   """PPO's value term alone, vf_coefficient/2 * mean((vs - V)^2), with the lambda-return
   targets vs taken (without gradient) from the current value network, as in ``ppo_loss``."""
-  values = networks.value_network.apply(normalizer, params.value, data.obs)
-  bootstrap = networks.value_network.apply(normalizer, params.value, data.next_obs[-1])
-  vs, _ = gae(data, reward * cfg.reward_scaling, values, bootstrap, cfg.discounting,
-              cfg.gae_lambda)
+  values, vs, _ = _values_and_targets(params, normalizer, data, reward, networks, cfg)
   return 0.5 * cfg.vf_coefficient * jnp.mean((vs - values) ** 2)
 
 
